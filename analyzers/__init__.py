@@ -1,0 +1,1 @@
+"""Analyses of bbs logs: behavior influence, policy comparison, mission metrics, renderers."""

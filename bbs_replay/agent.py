@@ -1,0 +1,399 @@
+"""The agent and its deterministic discrete-event scheduler (integer nanoseconds).
+
+**Order of events at equal times** (documented, fixed): scheduled controls, then the world's
+physics step, then sensors, behaviors, vote arrivals and effector ticks; within a class,
+components in the order they were added to the agent, and arrivals in cast order. So at one
+instant sensors sample the world as it is, behaviors see those fresh readings, a zero-latency
+vote arrives before the effector tick of the same instant and counts in it (design §2), and
+an effector's output drives the world from the next physics step on.
+
+**Jitter.** Activation ``n`` of a component happens at ``phase + n * period + j_n`` with
+``j_n`` drawn uniformly from ``[0, jitter_ns]`` by a generator seeded from the run seed and the
+component's name alone, so adding a component never changes another one's timing.
+"""
+
+from __future__ import annotations
+
+import heapq
+import random
+import time
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any, Protocol
+
+from ._version import __version__
+from .components import Behavior, Component, Effector, Sensor
+from .errors import ConfigError, PolicyError
+from .fusion import FuseContext, Fusion, LiveSet, Policy, finish, get_policy, run_policy
+from .records import EffectorOutput, Event, EventKind, Mode, Reading
+from .sinks import RunInfo, RunSummary, Sink
+from .vote import Vote, check_ballot
+
+_CONTROL, _WORLD, _SENSOR, _BEHAVIOR, _ARRIVAL, _EFFECTOR = range(6)
+
+
+class World(Protocol):
+    """A simulated environment stepped at a fixed physics period, independent of the
+    components' rates. Optional methods: ``reset(seed)`` at the start of a run,
+    ``done() -> bool`` to end the run early, ``snapshot(t_ns) -> Mapping | None`` for ground
+    truth sent to sinks, ``metrics() -> dict`` for the summary's ``mission``."""
+
+    def step(self, t_ns: int, dt_ns: int) -> None: ...
+
+
+class Agent:
+    """Sensors, behaviors and effectors, fused by one policy.
+
+    ``policy`` is a registry name (see ``bbs policies``) or ``module:function``; ``supersede``
+    gives one vote slot per behavior and effector (design §2).
+    """
+
+    def __init__(
+        self, *, p_max: float = 100.0, policy: str = "weighted", supersede: bool = True
+    ) -> None:
+        if not (isinstance(p_max, int | float) and 0 < p_max < float("inf")):
+            raise ConfigError(f"p_max must be a finite number > 0, got {p_max!r}")
+        self.p_max = float(p_max)
+        self.policy_name = policy
+        self.policy: Policy = get_policy(policy)
+        self.supersede = supersede
+        self.sensors: dict[str, Sensor] = {}
+        self.behaviors: dict[str, Behavior] = {}
+        self.effectors: dict[str, Effector] = {}
+        self._run: _Run | None = None
+
+    def add(self, *components: Component) -> Agent:
+        """Add components; names must be unique across the agent."""
+        for c in components:
+            if c.name in self.sensors or c.name in self.behaviors or c.name in self.effectors:
+                raise ConfigError(f"duplicate component name {c.name!r}")
+            if isinstance(c, Sensor):
+                self.sensors[c.name] = c
+            elif isinstance(c, Behavior):
+                self.behaviors[c.name] = c
+            elif isinstance(c, Effector):
+                self.effectors[c.name] = c
+            else:
+                raise ConfigError(f"cannot add {c!r}: not a Sensor, Behavior or Effector")
+        return self
+
+    def describe(self) -> dict[str, Any]:
+        """The ``agent`` JSON of the run metadata: every component with its schedule."""
+        comps = [*self.sensors.values(), *self.behaviors.values(), *self.effectors.values()]
+        return {"p_max": self.p_max, "components": [c.describe() for c in comps]}
+
+    def enable(self, name: str) -> None:
+        """Switch a behavior on (during a run: from now on, with an ``enabled`` event)."""
+        self._set_enabled(name, True)
+
+    def disable(self, name: str) -> None:
+        """Switch a behavior off. Its votes already cast stay live until they expire."""
+        self._set_enabled(name, False)
+
+    def _set_enabled(self, name: str, on: bool) -> None:
+        if name not in self.behaviors:
+            raise ConfigError(f"no behavior named {name!r}")
+        if self._run is not None:
+            self._run.set_enabled(name, on)
+        else:
+            self.behaviors[name].enabled = on
+
+    def run(
+        self,
+        duration_ns: int,
+        *,
+        seed: int = 0,
+        sinks: Iterable[Sink] = (),
+        world: World | None = None,
+        physics_period_ns: int = 10_000_000,
+        schedule: Iterable[tuple[int, str, str]] = (),
+        scenario: str = "",
+        clock: str = "sim",
+        progress: Callable[[int], None] | None = None,
+    ) -> RunSummary:
+        """Run for ``duration_ns`` (or until ``world.done()``) and return the summary.
+
+        ``schedule`` holds ``(t_ns, "enable" | "disable", behavior)`` controls. ``clock="wall"``
+        runs in real time: times are Unix epoch ns and the loop sleeps until each event.
+        ``progress(t_ns)`` is called about a hundred times over the run.
+        """
+        if isinstance(duration_ns, bool) or not isinstance(duration_ns, int) or duration_ns <= 0:
+            raise ConfigError(f"duration_ns must be an int > 0, got {duration_ns!r}")
+        if clock not in ("sim", "wall"):
+            raise ConfigError(f"clock must be 'sim' or 'wall', got {clock!r}")
+        if not self.effectors:
+            raise ConfigError("the agent has no effector")
+        for b in self.behaviors.values():
+            missing = [s for s in b.sensors if s not in self.sensors]
+            if missing:
+                raise ConfigError(f"behavior {b.name!r} uses unknown sensor(s) {missing}")
+        run = _Run(self, seed, list(sinks), world, physics_period_ns, clock, scenario, duration_ns)
+        for t, action, name in schedule:
+            if action not in ("enable", "disable") or name not in self.behaviors:
+                raise ConfigError(f"bad schedule entry {(t, action, name)!r}")
+            run.push_control(t, action == "enable", name)
+        self._run = run
+        try:
+            return run.loop(progress)
+        finally:
+            self._run = None
+
+
+class _Run:
+    """The mutable state of one run; the agent itself stays configuration."""
+
+    def __init__(
+        self,
+        agent: Agent,
+        seed: int,
+        sinks: list[Sink],
+        world: World | None,
+        physics_period_ns: int,
+        clock: str,
+        scenario: str,
+        duration_ns: int,
+    ) -> None:
+        self.agent = agent
+        self.seed = seed
+        self.sinks = sinks
+        self.world = world
+        self.physics_period_ns = physics_period_ns
+        self.wall = clock == "wall"
+        self.base = time.time_ns() if self.wall else 0
+        self.end = self.base + duration_ns
+        self.info = RunInfo(
+            package_version=__version__,
+            policy=agent.policy_name,
+            p_max=agent.p_max,
+            supersede=agent.supersede,
+            seed=seed,
+            duration_ns=duration_ns,
+            agent=agent.describe(),
+            scenario=scenario,
+            clock=clock,
+            start_ns=self.base,
+        )
+        self.sensors = list(agent.sensors.values())
+        self.behaviors = list(agent.behaviors.values())
+        self.effectors = list(agent.effectors.values())
+        self.effector_names = frozenset(agent.effectors)
+        self.enabled = {b.name: b.enabled for b in self.behaviors}
+        self.restarts = dict.fromkeys(agent.behaviors, 0)
+        self.latest: dict[str, Reading | None] = dict.fromkeys(agent.sensors)
+        policy = agent.policy
+        self.live = {
+            e.name: LiveSet(
+                supersede=policy.uses_supersede(agent.supersede),
+                consume_once=policy.live_rule == "consume_once",
+            )
+            for e in self.effectors
+        }
+        self.ctx = {e.name: FuseContext(0, agent.p_max, e.name) for e in self.effectors}
+        self.rngs = {
+            c.name: random.Random(f"{seed}/{c.kind}/{c.name}")
+            for c in (*self.sensors, *self.behaviors, *self.effectors)
+            if c.jitter_ns
+        }
+        self.heap: list[tuple[int, int, int, int, Any]] = []
+        self.counter = 0
+        self.seq = 0
+        self.now = self.base
+        self.summary = RunSummary()
+
+    # -- scheduling
+    def push(self, t: int, cls: int, key: int, payload: Any) -> None:
+        self.counter += 1
+        heapq.heappush(self.heap, (t, cls, key, self.counter, payload))
+
+    def push_control(self, t: int, on: bool, name: str) -> None:
+        self.push(self.base + t, _CONTROL, 0, (on, name))
+
+    def activation(self, c: Component, n: int) -> int:
+        t = self.base + c.phase_ns + n * c.period_ns
+        if c.jitter_ns:
+            t += self.rngs[c.name].randint(0, c.jitter_ns)
+        return t
+
+    # -- emitting
+    def emit_event(self, kind: str, component: str, detail: str = "") -> None:
+        ev = Event(self.now, kind, component, detail)
+        self.summary.events += 1
+        for s in self.sinks:
+            s.event(ev)
+
+    def set_enabled(self, name: str, on: bool) -> None:
+        if self.enabled[name] != on:
+            self.enabled[name] = on
+            self.emit_event(EventKind.ENABLED if on else EventKind.DISABLED, name)
+
+    # -- the loop
+    def loop(self, progress: Callable[[int], None] | None) -> RunSummary:
+        agent, world, summary = self.agent, self.world, self.summary
+        for s in self.sinks:
+            s.start(self.info)
+        started: list[Component] = []
+        try:
+            for c in (*self.sensors, *self.behaviors, *self.effectors):
+                c.setup()
+                started.append(c)
+            if world is not None and hasattr(world, "reset"):
+                world.reset(self.seed)
+            self.emit_event(EventKind.STARTED, "agent", f"policy={agent.policy_name}")
+            if world is not None:
+                self.push(self.base, _WORLD, 0, 0)
+            for cls, comps in (
+                (_SENSOR, self.sensors),
+                (_BEHAVIOR, self.behaviors),
+                (_EFFECTOR, self.effectors),
+            ):
+                for i, c in enumerate(comps):
+                    self.push(self.activation(c, 0), cls, i, 0)
+            stopped_early = False
+            step = max(1, (self.end - self.base) // 100)
+            next_progress = self.base + step
+            while self.heap and self.heap[0][0] < self.end:
+                t, cls, key, _, payload = heapq.heappop(self.heap)
+                if self.wall:
+                    delay = t - time.time_ns()
+                    if delay > 0:
+                        time.sleep(delay / 1e9)
+                self.now = t
+                if progress is not None and t >= next_progress:
+                    progress(t - self.base)
+                    next_progress = t + step
+                if cls == _ARRIVAL:
+                    self.arrive(t, payload)
+                elif cls == _EFFECTOR:
+                    self.tick(t, self.effectors[key])
+                    self.push(
+                        self.activation(self.effectors[key], payload + 1), cls, key, payload + 1
+                    )
+                elif cls == _BEHAVIOR:
+                    b = self.behaviors[key]
+                    if self.enabled[b.name]:
+                        self.behave(t, b)
+                    self.push(self.activation(b, payload + 1), cls, key, payload + 1)
+                elif cls == _SENSOR:
+                    self.sense(t, self.sensors[key])
+                    self.push(
+                        self.activation(self.sensors[key], payload + 1), cls, key, payload + 1
+                    )
+                elif cls == _WORLD:
+                    assert world is not None
+                    world.step(t, self.physics_period_ns)
+                    snap = world.snapshot(t) if hasattr(world, "snapshot") else None
+                    if snap is not None:
+                        for s in self.sinks:
+                            s.world(t, snap)
+                    if hasattr(world, "done") and world.done():
+                        stopped_early = True
+                        break
+                    self.push(t + self.physics_period_ns, _WORLD, 0, 0)
+                else:  # _CONTROL
+                    on, name = payload
+                    self.set_enabled(name, on)
+            summary.end_ns = self.now if stopped_early else self.end
+            self.emit_event(EventKind.FINISHED, "agent")
+        except BaseException:
+            summary.interrupted = True
+            summary.end_ns = self.now
+            raise
+        finally:
+            for c in started:
+                try:
+                    c.shutdown()
+                except Exception as err:  # shutdown must not mask the run's own outcome
+                    self.emit_event(EventKind.FAULT, c.name, f"shutdown: {err!r}")
+            if world is not None and hasattr(world, "metrics"):
+                summary.mission = dict(world.metrics())
+            for s in self.sinks:
+                s.finish(summary)
+        return summary
+
+    def sense(self, t: int, sensor: Sensor) -> None:
+        try:
+            data = sensor.sample(t)
+        except Exception as err:
+            self.fault(sensor.name, err)
+            return
+        reading = Reading(sensor.name, t, data)
+        self.latest[sensor.name] = reading
+        self.summary.readings += 1
+        for s in self.sinks:
+            s.reading(reading)
+
+    def behave(self, t: int, b: Behavior) -> None:
+        readings = {name: self.latest[name] for name in b.sensors}
+        try:
+            ballots = list(b.step(t, readings) or ())
+        except Exception as err:
+            self.fault(b.name, err)
+            if b.on_fault == "restart" and self.restarts[b.name] < b.max_restarts:
+                self.restarts[b.name] += 1
+                try:
+                    b.setup()
+                except Exception as err2:
+                    self.fault(b.name, err2)
+                    self.set_enabled(b.name, False)
+                else:
+                    self.emit_event(
+                        EventKind.RESTARTED,
+                        b.name,
+                        f"restart {self.restarts[b.name]} of {b.max_restarts}",
+                    )
+            else:
+                self.set_enabled(b.name, False)
+            return
+        p_max = self.agent.p_max
+        for ballot in ballots:
+            bad = check_ballot(ballot, p_max, self.effector_names)
+            if bad is not None:
+                field, problem = bad
+                self.summary.refused[b.name] = self.summary.refused.get(b.name, 0) + 1
+                self.emit_event(EventKind.REFUSED_VOTE, b.name, f"{field} {problem}")
+                continue
+            self.push(t + b.latency_ns, _ARRIVAL, 0, (b.name, ballot, t))
+
+    def arrive(self, t: int, payload: tuple[str, Any, int]) -> None:
+        behavior, ballot, cast = payload
+        vote = Vote(
+            behavior,
+            ballot.effector,
+            float(ballot.value),
+            float(ballot.priority),
+            ballot.lifetime_ns,
+            cast,
+            t,
+            self.seq,
+        )
+        self.seq += 1
+        self.live[vote.effector].add(vote)
+        self.summary.votes += 1
+        for s in self.sinks:
+            s.vote(vote)
+
+    def tick(self, t: int, e: Effector) -> None:
+        live = self.live[e.name].live(t)
+        ctx = self.ctx[e.name]
+        ctx.t_ns = t
+        try:
+            fusion = run_policy(self.agent.policy, live, ctx)
+        except PolicyError as err:
+            self.fault(e.name, err)
+            fusion = Fusion(None, Mode.IDLE)
+        last = e.last.value if e.last is not None else None
+        value, mode, winner, clamped = finish(fusion, e.lo, e.hi, e.idle, last)
+        out = EffectorOutput(e.name, t, value, mode, len(live), winner, clamped)
+        self.summary.outputs += 1
+        for s in self.sinks:
+            s.output(out)
+        e.apply(out)
+
+    def fault(self, name: str, err: BaseException) -> None:
+        self.summary.faults[name] = self.summary.faults.get(name, 0) + 1
+        self.emit_event(EventKind.FAULT, name, f"{type(err).__name__}: {err}")
+
+
+def readings_value(readings: Mapping[str, Reading | None], sensor: str, field: str) -> Any:
+    """The latest value of ``sensor.field``, or ``None`` if the sensor has not sampled yet."""
+    r = readings.get(sensor)
+    return None if r is None else r.data.get(field)

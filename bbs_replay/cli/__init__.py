@@ -1,0 +1,45 @@
+"""The ``bbs`` command line.
+
+Three layers (as in rosbags): this module wires click commands; each ``cmd_*`` module holds
+one command, which calls library functions that do the work and raise :class:`BBSError`;
+the group below turns those errors (and missing files) into one line on stderr and a
+non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import click
+
+from .._version import __version__
+from ..errors import BBSError
+
+
+class _Group(click.Group):
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except BBSError as err:
+            raise click.ClickException(str(err)) from err
+        except (FileNotFoundError, IsADirectoryError, PermissionError) as err:
+            name = err.filename if err.filename is not None else ""
+            raise click.ClickException(f"{name}: {err.strerror or err}") from err
+        except BrokenPipeError:  # `bbs ... | head` is fine
+            sys.stderr.close()
+            return None
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="bbs")
+def main() -> None:
+    """bbs-replay: record, replay and analyze behavior-based robots."""
+
+
+def _register() -> None:
+    # Each command lives in its own module; importing it adds it to ``main``.
+    from . import cmd_policies  # noqa: F401
+
+
+_register()

@@ -1,0 +1,183 @@
+"""Sensors, behaviors and effectors: the three parts of an agent (seed, Diagram 1).
+
+Lifecycle, the same for all three (the framework owns the loop; users never call ``step``):
+
+- ``__init__``: store configuration only. Nothing heavy, no I/O, no state that a run changes.
+- ``setup()``: called at the start of every run (and, for a behavior, on each restart after a
+  fault). Open resources and reset any state kept between steps here, so that two runs of the
+  same agent with the same seed are identical.
+- each activation, at ``phase_ns + n * period_ns`` (+ seeded jitter in ``[0, jitter_ns]``):
+  a sensor's ``sample(t_ns)`` returns its reading; a behavior's ``step(t_ns, readings)``
+  returns ballots; an effector fuses its live votes and ``apply`` receives the output.
+  None of these may block.
+- ``shutdown()``: called once at the end of a run, even after an error.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Mapping
+from typing import Any, ClassVar, Literal
+
+from .errors import ConfigError
+from .fusion import NAME_RE, Idle
+from .records import EffectorOutput, Reading
+from .vote import Ballot
+
+FieldType = Literal[
+    "double", "int64", "bool", "string", "repeated double", "repeated int64", "repeated string"
+]
+FIELD_TYPES: frozenset[str] = frozenset(FieldType.__args__)  # type: ignore[attr-defined]
+
+
+class Component(ABC):  # noqa: B024 - abstract by role; the hooks have no-op defaults
+    """Common to every component: a name and a schedule in integer nanoseconds."""
+
+    kind: ClassVar[str] = "component"
+
+    def __init__(self, name: str, period_ns: int, *, phase_ns: int = 0, jitter_ns: int = 0):
+        if not isinstance(name, str) or not NAME_RE.match(name):
+            raise ConfigError(f"{self.kind} name {name!r} must match [a-z][a-z0-9_]*")
+        for field, value, low in (
+            ("period_ns", period_ns, 1),
+            ("phase_ns", phase_ns, 0),
+            ("jitter_ns", jitter_ns, 0),
+        ):
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(
+                    f"{self.kind} {name!r}: {field} must be an int >= {low} ns, got {value!r}"
+                )
+        if jitter_ns >= period_ns:
+            raise ConfigError(
+                f"{self.kind} {name!r}: jitter_ns ({jitter_ns}) must be < period_ns ({period_ns})"
+            )
+        self.name = name
+        self.period_ns = period_ns
+        self.phase_ns = phase_ns
+        self.jitter_ns = jitter_ns
+
+    def setup(self) -> None:
+        """Reset state and open resources; runs at the start of every run."""
+
+    def shutdown(self) -> None:
+        """Release resources; runs at the end of every run."""
+
+    def describe(self) -> dict[str, Any]:
+        """This component's entry in the run's ``agent`` JSON."""
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "class": f"{type(self).__module__}.{type(self).__qualname__}",
+            "period_ns": self.period_ns,
+            "phase_ns": self.phase_ns,
+            "jitter_ns": self.jitter_ns,
+        }
+
+
+class Sensor(Component):
+    """Measures the environment. ``fields`` declares the reading's fields and their types
+    (used for the sensor's self-describing log schema)."""
+
+    kind: ClassVar[str] = "sensor"
+    fields: ClassVar[Mapping[str, FieldType]] = {}
+
+    @abstractmethod
+    def sample(self, t_ns: int) -> Mapping[str, Any]:
+        """Return the reading at ``t_ns``: a mapping of the declared fields."""
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "fields": dict(self.fields)}
+
+
+class Behavior(Component):
+    """Reads the latest readings of the sensors it uses and casts votes.
+
+    ``latency_ns``: a vote cast at ``t`` arrives at the effector at ``t + latency_ns``.
+    ``on_fault``: ``"disable"`` (default) or ``"restart"`` (``setup()`` again, at most
+    ``max_restarts`` times, then disabled). ``enabled``: whether it starts switched on.
+    """
+
+    kind: ClassVar[str] = "behavior"
+
+    def __init__(
+        self,
+        name: str,
+        period_ns: int,
+        *,
+        phase_ns: int = 0,
+        jitter_ns: int = 0,
+        sensors: Iterable[str] = (),
+        latency_ns: int = 0,
+        on_fault: Literal["disable", "restart"] = "disable",
+        max_restarts: int = 3,
+        enabled: bool = True,
+    ) -> None:
+        super().__init__(name, period_ns, phase_ns=phase_ns, jitter_ns=jitter_ns)
+        if isinstance(latency_ns, bool) or not isinstance(latency_ns, int) or latency_ns < 0:
+            raise ConfigError(
+                f"behavior {name!r}: latency_ns must be an int >= 0, got {latency_ns!r}"
+            )
+        if on_fault not in ("disable", "restart"):
+            raise ConfigError(
+                f"behavior {name!r}: on_fault must be 'disable' or 'restart', got {on_fault!r}"
+            )
+        self.sensors = tuple(sensors)
+        self.latency_ns = latency_ns
+        self.on_fault = on_fault
+        self.max_restarts = max_restarts
+        self.enabled = enabled
+
+    @abstractmethod
+    def step(self, t_ns: int, readings: Mapping[str, Reading | None]) -> Iterable[Ballot] | None:
+        """Return this activation's ballots (or ``None``). ``readings`` maps each sensor in
+        ``self.sensors`` to its latest reading, ``None`` before its first sample."""
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            **super().describe(),
+            "sensors": list(self.sensors),
+            "latency_ns": self.latency_ns,
+            "on_fault": self.on_fault,
+            "enabled": self.enabled,
+        }
+
+
+class Effector(Component):
+    """Fuses its live votes each tick, clamps to ``[lo, hi]``, and hands the output to
+    ``apply`` (override it, or pass ``on_output``, to drive hardware or a simulation)."""
+
+    kind: ClassVar[str] = "effector"
+
+    def __init__(
+        self,
+        name: str,
+        period_ns: int,
+        *,
+        lo: float = float("-inf"),
+        hi: float = float("inf"),
+        idle: Idle | None = None,
+        phase_ns: int = 0,
+        jitter_ns: int = 0,
+        on_output: Any = None,
+    ) -> None:
+        super().__init__(name, period_ns, phase_ns=phase_ns, jitter_ns=jitter_ns)
+        if not lo <= hi:
+            raise ConfigError(f"effector {name!r}: lo ({lo}) must be <= hi ({hi})")
+        self.lo = float(lo)
+        self.hi = float(hi)
+        self.idle = idle if idle is not None else Idle.hold()
+        self._on_output = on_output
+        self.last: EffectorOutput | None = None
+
+    def setup(self) -> None:
+        self.last = None
+
+    def apply(self, output: EffectorOutput) -> None:
+        """Receives every output; the default keeps it in ``self.last`` and calls
+        ``on_output`` if one was given."""
+        self.last = output
+        if self._on_output is not None:
+            self._on_output(output)
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "lo": self.lo, "hi": self.hi, "idle": self.idle.to_json()}

@@ -1,0 +1,80 @@
+"""Votes: what a behavior casts (``Ballot``) and what an effector fuses (``Vote``).
+
+A behavior returns ballots from ``step``. The runtime validates each one at cast time
+(design §2: finite value, priority in ``[0, p_max]``, integer lifetime > 0, a known effector),
+refuses and counts the bad ones, and turns the good ones into immutable ``Vote`` records when
+they arrive at the effector, stamped with the arrival time and a global sequence number.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True, slots=True)
+class Ballot:
+    """A proposal from a behavior: set ``effector`` to ``value`` with ``priority`` for
+    ``lifetime_ns`` nanoseconds."""
+
+    effector: str
+    value: float
+    priority: float
+    lifetime_ns: int
+
+
+@dataclass(frozen=True, slots=True)
+class Vote:
+    """A vote as the effector sees it, and as the log records it.
+
+    Live at tick ``t`` iff ``arrival_ns <= t < arrival_ns + lifetime_ns``. ``seq`` is the
+    agent-wide arrival sequence number: strictly increasing, it orders votes arriving at the
+    same time.
+    """
+
+    behavior: str
+    effector: str
+    value: float
+    priority: float
+    lifetime_ns: int
+    cast_ns: int
+    arrival_ns: int
+    seq: int
+
+    @property
+    def expires_ns(self) -> int:
+        """First time at which the vote is no longer live."""
+        return self.arrival_ns + self.lifetime_ns
+
+    def is_live(self, t_ns: int) -> bool:
+        """Half-open lifetime: live at ``arrival_ns``, dead at ``arrival_ns + lifetime_ns``."""
+        return self.arrival_ns <= t_ns < self.arrival_ns + self.lifetime_ns
+
+
+def check_ballot(
+    ballot: object, p_max: float, effectors: frozenset[str] | set[str]
+) -> tuple[str, str] | None:
+    """Return ``(field, problem)`` if ``ballot`` breaks the vote rules, else ``None``.
+
+    Kept as a pure function so the runtime, the replayer and user code share one rule.
+    """
+    if not isinstance(ballot, Ballot):
+        return ("ballot", f"must be a Ballot, got {type(ballot).__name__}")
+    if ballot.effector not in effectors:
+        return ("effector", f"is unknown: {ballot.effector!r}")
+    value = ballot.value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return ("value", f"must be a number, got {type(value).__name__}")
+    if not math.isfinite(value):
+        return ("value", f"must be finite, got {value}")
+    prio = ballot.priority
+    if isinstance(prio, bool) or not isinstance(prio, int | float):
+        return ("priority", f"must be a number, got {type(prio).__name__}")
+    if not (0.0 <= prio <= p_max):  # also false for NaN
+        return ("priority", f"must be in [0, {p_max:g}], got {prio}")
+    life = ballot.lifetime_ns
+    if isinstance(life, bool) or not isinstance(life, int):
+        return ("lifetime_ns", f"must be an int number of ns, got {type(life).__name__}")
+    if life <= 0:
+        return ("lifetime_ns", f"must be > 0, got {life}")
+    return None

@@ -1,0 +1,50 @@
+"""Shared test helpers: small agents built from the public API."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import pytest
+
+from bbs_replay import Ballot, Behavior, Reading, Sensor
+
+
+class Counter(Sensor):
+    """Counts its own samples."""
+
+    fields: Mapping[str, Any] = {"n": "int64"}
+
+    def setup(self) -> None:
+        self.n = 0
+
+    def sample(self, t_ns: int) -> Mapping[str, Any]:
+        self.n += 1
+        return {"n": self.n}
+
+
+class Fixed(Behavior):
+    """Votes the same ballot(s) every activation."""
+
+    def __init__(self, name: str, period_ns: int, ballots: list[Ballot], **kw: Any) -> None:
+        super().__init__(name, period_ns, **kw)
+        self.ballots = ballots
+
+    def step(self, t_ns: int, readings: Mapping[str, Reading | None]) -> list[Ballot]:
+        return list(self.ballots)
+
+
+class FromFunction(Behavior):
+    """Calls ``fn(t_ns, readings)`` each activation."""
+
+    def __init__(self, name: str, period_ns: int, fn: Callable[..., Any], **kw: Any) -> None:
+        super().__init__(name, period_ns, **kw)
+        self.fn = fn
+
+    def step(self, t_ns: int, readings: Mapping[str, Reading | None]) -> Any:
+        return self.fn(t_ns, readings)
+
+
+@pytest.fixture
+def fixed() -> type[Fixed]:
+    return Fixed

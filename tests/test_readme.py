@@ -1,0 +1,37 @@
+"""The README's tour runs as written, and its set-up commands are the ones CI uses."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+README = (ROOT / "README.md").read_text()
+
+
+def python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README, flags=re.S)
+
+
+def test_the_readme_tour_is_examples_tour_and_runs_as_written(tmp_path: Path) -> None:
+    blocks = python_blocks()
+    assert blocks, "README has no python block"
+    assert blocks[0] == (ROOT / "examples" / "tour.py").read_text()
+    script = tmp_path / "tour.py"
+    script.write_text(blocks[0])
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, check=False, cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    assert "OVERRIDE, winner brake" in done.stdout
+
+
+def test_ci_runs_the_readme_test_command() -> None:
+    ci = (ROOT / ".ci" / "run").read_text()
+    shell = re.findall(r"```sh\n(.*?)```", README, flags=re.S)
+    test_cmd = next(s for s in shell if "pytest" in s)
+    assert ".venv/bin/python -m pytest" in test_cmd
+    assert ".venv/bin/python -m pytest" in ci
+    assert '-e ".[test]"' in test_cmd and '-e ".[test]"' in ci
