@@ -15,7 +15,7 @@ def test_every_registered_policy_has_a_one_line_summary() -> None:
     names = [p.name for p in available()]
     assert "weighted" in names
     for p in available():
-        assert p.summary and "\n" not in p.summary and len(p.summary) <= 80
+        assert p.summary and "\n" not in p.summary and len(p.summary) <= 76
 
 
 def test_an_unknown_policy_is_named_in_the_error() -> None:
