@@ -14,7 +14,7 @@ from .vote import Vote
 
 @policy(
     "weighted_accumulate",
-    "weighted without supersede: every live vote counts (fast behaviors over-count)",
+    "weighted, no supersede: every live vote counts (fast behaviors over-count)",
     supersede=False,
 )
 def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
