@@ -28,3 +28,21 @@ def plain_mean_policy(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     if not live:
         return Fusion(None, Mode.IDLE)
     return Fusion(plain_mean(live), Mode.FUSED)
+
+
+@policy("priority_wta", "winner takes all: the highest-priority live vote alone (twist_mux style)")
+def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
+    """The live vote of highest priority decides alone; ties go to the latest arrival
+    (largest ``(arrival, seq)``), as a multiplexer such as twist_mux picks its input.
+    Mode ``OVERRIDE`` when the winner has ``p_max``, ``FALLBACK`` when it has priority 0,
+    else ``FUSED``."""
+    if not live:
+        return Fusion(None, Mode.IDLE)
+    top = max(live, key=lambda v: (v.priority, v.arrival_ns, v.seq))
+    return Fusion(top.value, _mode_of(top.priority, ctx.p_max), top.behavior)
+
+
+def _mode_of(priority: float, p_max: float) -> Mode:
+    if priority == p_max:
+        return Mode.OVERRIDE
+    return Mode.FUSED if priority > 0.0 else Mode.FALLBACK
