@@ -1,0 +1,253 @@
+"""A run in columns: the one in-memory shape every reader produces and every analysis uses.
+
+The MCAP reader (``recorders.reader``) and :func:`from_memory` (for tests and the Python API)
+both produce a :class:`RunLog`. Frames are polars, with the fixed schemas below; votes are
+sorted by ``(arrival_ns, seq)``, outputs by ``t_ns`` (effectors in agent order within a tick).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import polars as pl
+
+from bbs_replay.errors import LogError
+from bbs_replay.sinks import MemorySink, RunInfo
+
+FORMAT_VERSION = "1"
+
+VOTE_SCHEMA: dict[str, Any] = {
+    "effector": pl.Utf8,
+    "behavior": pl.Utf8,
+    "arrival_ns": pl.Int64,
+    "cast_ns": pl.Int64,
+    "value": pl.Float64,
+    "priority": pl.Float64,
+    "lifetime_ns": pl.Int64,
+    "seq": pl.Int64,
+}
+OUTPUT_SCHEMA: dict[str, Any] = {
+    "effector": pl.Utf8,
+    "t_ns": pl.Int64,
+    "value": pl.Float64,
+    "mode": pl.Utf8,  # FUSED, OVERRIDE, FALLBACK, IDLE
+    "n_live": pl.Int64,
+    "winner": pl.Utf8,  # null unless mode is OVERRIDE (or a policy names one)
+    "clamped": pl.Boolean,
+}
+EVENT_SCHEMA: dict[str, Any] = {
+    "t_ns": pl.Int64,
+    "kind": pl.Utf8,
+    "component": pl.Utf8,
+    "detail": pl.Utf8,
+}
+
+_METADATA_KEYS = (
+    "format_version", "package_version", "policy", "p_max", "supersede", "seed", "scenario",
+    "agent", "duration_ns", "clock", "start_ns",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The ``bbs.run`` metadata record, typed. ``agent`` is the agent JSON (design §3)."""
+
+    format_version: str
+    package_version: str
+    policy: str
+    p_max: float
+    supersede: bool
+    seed: int
+    scenario: str
+    agent: Mapping[str, Any]
+    duration_ns: int
+    clock: str = "sim"
+    start_ns: int = 0
+
+    @classmethod
+    def from_run_info(cls, info: RunInfo) -> RunConfig:
+        return cls(
+            format_version=FORMAT_VERSION,
+            package_version=info.package_version,
+            policy=info.policy,
+            p_max=info.p_max,
+            supersede=info.supersede,
+            seed=info.seed,
+            scenario=info.scenario,
+            agent=info.agent,
+            duration_ns=info.duration_ns,
+            clock=info.clock,
+            start_ns=info.start_ns,
+        )
+
+    def to_metadata(self) -> dict[str, str]:
+        """String values for the MCAP metadata record ``bbs.run``."""
+        return {
+            "format_version": self.format_version,
+            "package_version": self.package_version,
+            "policy": self.policy,
+            "p_max": repr(float(self.p_max)),
+            "supersede": "true" if self.supersede else "false",
+            "seed": str(self.seed),
+            "scenario": self.scenario,
+            "agent": json.dumps(self.agent, sort_keys=True),
+            "duration_ns": str(self.duration_ns),
+            "clock": self.clock,
+            "start_ns": str(self.start_ns),
+        }
+
+    @classmethod
+    def from_metadata(cls, md: Mapping[str, str], source: str = "log") -> RunConfig:
+        """Parse ``bbs.run``; a missing or malformed key is a :class:`LogError` naming it."""
+
+        def get(key: str, default: str | None = None) -> str:
+            if key in md:
+                return md[key]
+            if default is not None:
+                return default
+            raise LogError(f"{source}: metadata bbs.run has no {key!r}")
+
+        def conv(key: str, fn: Any, default: str | None = None) -> Any:
+            raw = get(key, default)
+            try:
+                return fn(raw)
+            except (ValueError, TypeError, json.JSONDecodeError) as err:
+                raise LogError(
+                    f"{source}: metadata bbs.run.{key} is malformed: {raw[:60]!r}"
+                ) from err
+
+        supersede = get("supersede", "true").lower()
+        if supersede not in ("true", "false"):
+            raise LogError(f"{source}: metadata bbs.run.supersede must be true/false")
+        agent = conv("agent", json.loads)
+        if not isinstance(agent, dict) or not isinstance(agent.get("components"), list):
+            raise LogError(f"{source}: metadata bbs.run.agent has no 'components' list")
+        return cls(
+            format_version=get("format_version"),
+            package_version=get("package_version", "unknown"),
+            policy=get("policy", "weighted"),
+            p_max=conv("p_max", float, "100.0"),
+            supersede=supersede == "true",
+            seed=conv("seed", int, "0"),
+            scenario=get("scenario", ""),
+            agent=agent,
+            duration_ns=conv("duration_ns", int, "0"),
+            clock=get("clock", "sim"),
+            start_ns=conv("start_ns", int, "0"),
+        )
+
+    def components(self, kind: str) -> list[Mapping[str, Any]]:
+        """The agent JSON entries of one kind (``sensor``, ``behavior``, ``effector``)."""
+        return [c for c in self.agent["components"] if c.get("kind") == kind]
+
+    def effector_names(self) -> list[str]:
+        return [str(c["name"]) for c in self.components("effector")]
+
+    def behavior_names(self) -> list[str]:
+        return [str(c["name"]) for c in self.components("behavior")]
+
+
+@dataclass
+class RunLog:
+    """Everything a log holds, in columns.
+
+    ``recovered`` is true when the file's writer died and only its complete chunks were read;
+    ``recovery_note`` then says how much was recovered.
+    """
+
+    config: RunConfig
+    votes: pl.DataFrame
+    outputs: pl.DataFrame
+    events: pl.DataFrame
+    readings: dict[str, pl.DataFrame] = field(default_factory=dict)
+    geometry: dict[str, Any] | None = None
+    boat: pl.DataFrame | None = None  # t_ns, x, y, heading, speed, yaw_rate
+    mission: dict[str, Any] | None = None
+    recovered: bool = False
+    recovery_note: str = ""
+    path: str | None = None
+
+    @property
+    def start_ns(self) -> int:
+        return self.config.start_ns
+
+    @property
+    def end_ns(self) -> int:
+        """The last event time in the log (tick, arrival or reading)."""
+        ends = [
+            int(df[col].max())  # type: ignore[arg-type]
+            for df, col in ((self.outputs, "t_ns"), (self.votes, "arrival_ns"))
+            if df.height
+        ]
+        return max(ends, default=self.config.start_ns)
+
+
+def votes_frame(rows: Mapping[str, list[Any]]) -> pl.DataFrame:
+    return pl.DataFrame(rows, schema=VOTE_SCHEMA).sort(["arrival_ns", "seq"])
+
+
+def outputs_frame(rows: Mapping[str, list[Any]]) -> pl.DataFrame:
+    return pl.DataFrame(rows, schema=OUTPUT_SCHEMA).sort("t_ns", maintain_order=True)
+
+
+def events_frame(rows: Mapping[str, list[Any]]) -> pl.DataFrame:
+    return pl.DataFrame(rows, schema=EVENT_SCHEMA).sort("t_ns", maintain_order=True)
+
+
+def from_memory(sink: MemorySink) -> RunLog:
+    """Columns from an in-memory sink: the same shape the MCAP reader returns."""
+    if sink.run is None:
+        raise LogError("the memory sink saw no run")
+    v = sink.votes
+    votes = votes_frame({
+        "effector": [x.effector for x in v],
+        "behavior": [x.behavior for x in v],
+        "arrival_ns": [x.arrival_ns for x in v],
+        "cast_ns": [x.cast_ns for x in v],
+        "value": [x.value for x in v],
+        "priority": [x.priority for x in v],
+        "lifetime_ns": [x.lifetime_ns for x in v],
+        "seq": [x.seq for x in v],
+    })  # fmt: skip
+    o = sink.outputs
+    outputs = outputs_frame({
+        "effector": [x.effector for x in o],
+        "t_ns": [x.t_ns for x in o],
+        "value": [x.value for x in o],
+        "mode": [x.mode.name for x in o],
+        "n_live": [x.n_live for x in o],
+        "winner": [x.winner for x in o],
+        "clamped": [x.clamped for x in o],
+    })  # fmt: skip
+    e = sink.events
+    events = events_frame({
+        "t_ns": [x.t_ns for x in e],
+        "kind": [x.kind for x in e],
+        "component": [x.component for x in e],
+        "detail": [x.detail for x in e],
+    })  # fmt: skip
+    by_sensor: dict[str, list[Any]] = {}
+    for r in sink.readings:
+        by_sensor.setdefault(r.sensor, []).append(r)
+    readings = {
+        name: pl.DataFrame([{"t_ns": r.t_ns, **r.data} for r in rs])
+        for name, rs in by_sensor.items()
+    }
+    boat_rows = [
+        {"t_ns": t, **{k: snap["boat"][k] for k in ("x", "y", "heading", "speed", "yaw_rate")}}
+        for t, snap in sink.worlds
+        if "boat" in snap
+    ]
+    summary = sink.summary
+    return RunLog(
+        config=RunConfig.from_run_info(sink.run),
+        votes=votes,
+        outputs=outputs,
+        events=events,
+        readings=readings,
+        boat=pl.DataFrame(boat_rows) if boat_rows else None,
+        mission=dict(summary.mission) if summary is not None and summary.mission else None,
+    )
