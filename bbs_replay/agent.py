@@ -187,7 +187,7 @@ class _Run:
             )
             for e in self.effectors
         }
-        self.ctx = {e.name: FuseContext(0, agent.p_max, e.name) for e in self.effectors}
+        self.ctx = {e.name: FuseContext(0, agent.p_max, e.name, e.lo, e.hi) for e in self.effectors}
         self.rngs = {
             c.name: random.Random(f"{seed}/{c.kind}/{c.name}")
             for c in (*self.sensors, *self.behaviors, *self.effectors)

@@ -43,11 +43,15 @@ class Fusion:
 
 @dataclass(slots=True)
 class FuseContext:
-    """What a policy may know besides the live votes."""
+    """What a policy may know besides the live votes: the tick time, ``p_max``, the
+    effector's name and range, and ``state``, a dict owned by the caller (one per effector and
+    run, empty at the start) for policies that remember, such as ``wta_incumbent``."""
 
     t_ns: int
     p_max: float
     effector: str
+    lo: float = -math.inf
+    hi: float = math.inf
     state: dict[str, Any] = field(default_factory=dict)
 
 
@@ -69,7 +73,6 @@ class Policy:
     summary: str
     live_rule: LiveRule = "lifetime"
     supersede: bool | None = None
-    batch: Callable[..., Any] | None = None  # optional vectorized twin, used by the replayer
 
     def uses_supersede(self, run_supersede: bool) -> bool:
         return run_supersede if self.supersede is None else self.supersede
@@ -287,7 +290,7 @@ def finish(
         mode, winner = Mode.IDLE, None
     else:
         value, mode, winner = fusion.value, fusion.mode, fusion.winner
-    clamped_value = min(max(value, lo), hi)
+    clamped_value = bound(value, lo, hi)
     return clamped_value, mode, winner, clamped_value != value
 
 
@@ -324,10 +327,12 @@ def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
             x = v.value
             num += p * x
             den += p
-            lo = min(lo, x)
-            hi = max(hi, x)
+            if x < lo:
+                lo = x
+            if x > hi:
+                hi = x
     if den > 0.0:
-        return Fusion(min(max(num / den, lo), hi), Mode.FUSED)
+        return Fusion(bound(num / den, lo, hi), Mode.FUSED)
     if live:
         return Fusion(plain_mean(live), Mode.FALLBACK)
     return Fusion(None, Mode.IDLE)
@@ -341,6 +346,19 @@ def plain_mean(votes: Sequence[Vote]) -> float:
     for v in votes:
         x = v.value
         s += x
-        lo = min(lo, x)
-        hi = max(hi, x)
-    return min(max(s / len(votes), lo), hi)
+        if x < lo:
+            lo = x
+        if x > hi:
+            hi = x
+    return bound(s / len(votes), lo, hi)
+
+
+def bound(x: float, lo: float, hi: float) -> float:
+    """``x`` limited to ``[lo, hi]`` by strict comparisons only, so that a value equal to a
+    bound (``0.0`` against ``-0.0`` included) is kept as it is: the vectorized replay does
+    the same with ``np.where`` and gets the same bits."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x

@@ -1,0 +1,443 @@
+"""The replayer: re-fuse a log's votes under another policy and compare with the live run.
+
+Replay is **open-loop**: the logged votes were cast while the robot followed the *live*
+outputs, so a replayed output says what the effector would have commanded at that instant
+given those votes, not where the robot would have gone.
+
+Two engines give the same bits:
+
+- the **generic** engine walks the ticks of each effector, feeds a :class:`LiveSet` the votes
+  that have arrived, and calls the registered policy: the very code the live effector runs;
+- the **batch** engine, for ``weighted`` with supersede on (one slot per behavior), gathers a
+  (ticks x behaviors) table with ``searchsorted`` and sums it column by column in behavior-name
+  order, which is the scalar loop's order. numpy's own reductions (``sum``, ``min``) are not
+  used for the sums: their pairwise order would change the last bits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import polars as pl
+
+from .errors import ConfigError, PolicyError
+from .fusion import FuseContext, Fusion, Idle, LiveSet, Policy, finish, get_policy, run_policy
+from .fusion import weighted as _weighted
+from .records import Mode
+from .vote import Vote
+
+OPEN_LOOP_NOTE = (
+    "replay is open-loop: the logged votes were cast while the robot followed the live "
+    "outputs, so differences after the first divergence say what the effector would have "
+    "commanded, not where the robot would have gone"
+)
+
+Engine = Literal["auto", "generic", "batch"]
+_I64_MIN = np.iinfo(np.int64).min
+
+
+@dataclass(frozen=True)
+class EffectorSpec:
+    """An effector's range and idle rule, from the log's agent JSON."""
+
+    name: str
+    lo: float
+    hi: float
+    idle: Idle
+
+    @classmethod
+    def from_json(cls, comp: Mapping[str, Any]) -> EffectorSpec:
+        return cls(
+            str(comp["name"]),
+            float(comp.get("lo", -math.inf)),
+            float(comp.get("hi", math.inf)),
+            Idle.from_json(comp.get("idle", {"rule": "hold", "value": 0.0})),
+        )
+
+
+@dataclass
+class Replayed:
+    """One effector re-fused under one policy: a row per logged tick."""
+
+    policy: str
+    effector: str
+    t_ns: np.ndarray
+    value: np.ndarray
+    mode: np.ndarray  # int8, Mode values
+    winner: list[str | None]
+    n_live: np.ndarray
+    clamped: np.ndarray
+    errors: int = 0
+    first_error: str | None = None
+    engine: str = "generic"
+
+
+# --------------------------------------------------------------------------- what-if
+
+
+@dataclass(frozen=True)
+class WhatIf:
+    """Changes to the logged vote stream before re-fusing it.
+
+    ``scale_lifetime`` and ``add_latency_ns`` take a behavior name or ``"*"`` for all.
+    Priorities that a change pushes past ``p_max`` saturate at it; lowering ``p_max`` keeps
+    the votes that were at the old ``p_max`` overrides.
+    """
+
+    drop: tuple[str, ...] = ()
+    set_priority: Mapping[str, float] = field(default_factory=dict)
+    scale_priority: Mapping[str, float] = field(default_factory=dict)
+    scale_lifetime: Mapping[str, float] = field(default_factory=dict)
+    add_latency_ns: Mapping[str, int] = field(default_factory=dict)
+    p_max: float | None = None
+    supersede: bool | None = None
+
+    def is_empty(self) -> bool:
+        return self == WhatIf()
+
+    def describe(self) -> list[str]:
+        out = [f"drop {b}" for b in self.drop]
+        out += [f"set priority of {b} to {p:g}" for b, p in self.set_priority.items()]
+        out += [f"scale priority of {b} by {f:g}" for b, f in self.scale_priority.items()]
+        out += [f"scale lifetime of {_who(b)} by {f:g}" for b, f in self.scale_lifetime.items()]
+        out += [
+            f"add {ns / 1e6:g} ms latency to {_who(b)}" for b, ns in self.add_latency_ns.items()
+        ]
+        if self.p_max is not None:
+            out.append(f"p_max {self.p_max:g}")
+        if self.supersede is not None:
+            out.append("supersede " + ("on" if self.supersede else "off"))
+        return out
+
+    def check(self, behaviors: Iterable[str], p_max: float) -> None:
+        """Refuse a change naming a behavior the log lacks, or a value out of range."""
+        known = set(behaviors)
+        names = [("--drop", b) for b in self.drop]
+        names += [("--set-priority", b) for b in self.set_priority]
+        names += [("--scale-priority", b) for b in self.scale_priority]
+        names += [("--scale-lifetime", b) for b in self.scale_lifetime if b != "*"]
+        names += [("--add-latency", b) for b in self.add_latency_ns if b != "*"]
+        for opt, b in names:
+            if b not in known:
+                listing = ", ".join(sorted(known)) or "none"
+                raise ConfigError(f"{opt}: the log has no behavior {b!r} (it has: {listing})")
+        new_p_max = self.p_max if self.p_max is not None else p_max
+        if self.p_max is not None and not (0 < self.p_max < math.inf):
+            raise ConfigError(f"--p-max must be a finite number > 0, got {self.p_max}")
+        for b, p in self.set_priority.items():
+            if not 0.0 <= p <= new_p_max:
+                raise ConfigError(f"--set-priority {b}={p}: must be in [0, {new_p_max:g}]")
+        for b, f in self.scale_priority.items():
+            if not 0.0 <= f < math.inf:
+                raise ConfigError(f"--scale-priority {b}={f}: factor must be finite and >= 0")
+        for b, f in self.scale_lifetime.items():
+            if not 0.0 < f < math.inf:
+                raise ConfigError(f"--scale-lifetime {b}={f}: factor must be finite and > 0")
+        for b, ns in self.add_latency_ns.items():
+            if ns < 0:
+                raise ConfigError(f"--add-latency {b}: latency must be >= 0, got {ns} ns")
+
+    def apply(self, votes: pl.DataFrame, p_max: float) -> pl.DataFrame:
+        """The changed vote stream, sorted by ``(arrival_ns, seq)`` again."""
+        df = votes
+        if self.drop:
+            df = df.filter(~pl.col("behavior").is_in(list(self.drop)))
+        new_p_max = self.p_max if self.p_max is not None else p_max
+        prio = pl.col("priority")
+        if self.p_max is not None:
+            prio = pl.when(prio == p_max).then(pl.lit(new_p_max)).otherwise(prio)
+        for b, f in self.scale_priority.items():
+            prio = pl.when(pl.col("behavior") == b).then(prio * f).otherwise(prio)
+        for b, p in self.set_priority.items():
+            prio = pl.when(pl.col("behavior") == b).then(pl.lit(float(p))).otherwise(prio)
+        df = df.with_columns(prio.clip(0.0, new_p_max).alias("priority"))
+        life = pl.col("lifetime_ns").cast(pl.Float64)
+        for b, f in self.scale_lifetime.items():
+            cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
+            life = pl.when(cond).then(life * f).otherwise(life)
+        df = df.with_columns(life.round().cast(pl.Int64).clip(1, None).alias("lifetime_ns"))
+        arr = pl.col("arrival_ns")
+        for b, ns in self.add_latency_ns.items():
+            cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
+            arr = pl.when(cond).then(arr + ns).otherwise(arr)
+        return df.with_columns(arr.alias("arrival_ns")).sort(["arrival_ns", "seq"])
+
+
+def _who(b: str) -> str:
+    return "every behavior" if b == "*" else b
+
+
+# --------------------------------------------------------------------------- engines
+
+
+def replay_effector(
+    votes: pl.DataFrame,
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    policy: Policy,
+    *,
+    p_max: float,
+    supersede: bool,
+    engine: Engine = "auto",
+) -> Replayed:
+    """Re-fuse one effector's ``votes`` (sorted by ``(arrival_ns, seq)``) at ``ticks``."""
+    slots = policy.uses_supersede(supersede)
+    batchable = policy.fuse is _weighted and slots and policy.live_rule == "lifetime"
+    if engine == "batch" and not batchable:
+        raise ConfigError(f"the batch engine does not support policy {policy.name!r} here")
+    if engine == "batch" or (engine == "auto" and batchable):
+        return _weighted_batch(votes, ticks, spec, policy.name, p_max)
+    return _generic(votes, ticks, spec, policy, p_max=p_max, supersede=slots)
+
+
+def _generic(
+    votes: pl.DataFrame,
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    policy: Policy,
+    *,
+    p_max: float,
+    supersede: bool,
+) -> Replayed:
+    live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
+    cols = [votes[c].to_list() for c in
+            ("behavior", "effector", "value", "priority", "lifetime_ns", "cast_ns",
+             "arrival_ns", "seq")]  # fmt: skip
+    all_votes = [Vote(*row) for row in zip(*cols, strict=True)]
+    n = len(ticks)
+    value = np.empty(n, dtype=np.float64)
+    mode = np.empty(n, dtype=np.int8)
+    n_live = np.empty(n, dtype=np.int64)
+    clamped = np.empty(n, dtype=bool)
+    winner: list[str | None] = [None] * n
+    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi)
+    errors, first_error = 0, None
+    last: float | None = None
+    k, nv = 0, len(all_votes)
+    for i, t in enumerate(ticks.tolist()):
+        while k < nv and all_votes[k].arrival_ns <= t:
+            live_set.add(all_votes[k])
+            k += 1
+        live = live_set.live(t)
+        ctx.t_ns = t
+        try:
+            fusion = run_policy(policy, live, ctx)
+        except PolicyError as err:
+            errors += 1
+            first_error = first_error or str(err)
+            fusion = Fusion(None, Mode.IDLE)
+        v, m, w, c = finish(fusion, spec.lo, spec.hi, spec.idle, last)
+        value[i], mode[i], n_live[i], clamped[i], winner[i] = v, m, len(live), c, w
+        last = v
+    return Replayed(policy.name, spec.name, ticks, value, mode, winner, n_live, clamped,
+                    errors, first_error, "generic")  # fmt: skip
+
+
+def _weighted_batch(
+    votes: pl.DataFrame, ticks: np.ndarray, spec: EffectorSpec, name: str, p_max: float
+) -> Replayed:
+    """``weighted`` with one slot per behavior, vectorized over ticks (see module doc)."""
+    n = len(ticks)
+    behaviors = sorted(votes["behavior"].unique().to_list())
+    nb = len(behaviors)
+    val = np.zeros((nb, n))
+    pri = np.zeros((nb, n))
+    arr = np.zeros((nb, n), dtype=np.int64)
+    seq = np.zeros((nb, n), dtype=np.int64)
+    live = np.zeros((nb, n), dtype=bool)
+    parts = {k[0]: df for k, df in votes.partition_by("behavior", as_dict=True).items()}
+    for j, b in enumerate(behaviors):
+        df = parts[b]
+        a = df["arrival_ns"].to_numpy()
+        idx = np.searchsorted(a, ticks, side="right") - 1  # latest arrival <= t (last seq)
+        has = idx >= 0
+        ii = np.where(has, idx, 0)
+        arr[j] = a[ii]
+        live[j] = has & (ticks < arr[j] + df["lifetime_ns"].to_numpy()[ii])
+        val[j] = df["value"].to_numpy()[ii]
+        pri[j] = df["priority"].to_numpy()[ii]
+        seq[j] = df["seq"].to_numpy()[ii]
+
+    # 1. override: the live p_max vote with the largest (arrival, seq)
+    over = live & (pri == p_max)
+    any_over = over.any(axis=0)
+    key_a = np.where(over, arr, _I64_MIN).max(axis=0, initial=_I64_MIN)
+    cand = over & (arr == key_a)
+    w_idx = np.where(cand, seq, _I64_MIN).argmax(axis=0) if nb else np.zeros(n, dtype=np.int64)
+    cols = np.arange(n)
+    over_val = val[w_idx, cols] if nb else np.zeros(n)
+
+    # 2. fused / 3. fallback: sums column by column in behavior order, as the scalar loop
+    pos = live & (pri > 0.0)
+    num = np.zeros(n)
+    den = np.zeros(n)
+    tot = np.zeros(n)
+    lo_p = np.full(n, math.inf)
+    hi_p = np.full(n, -math.inf)
+    lo_a = np.full(n, math.inf)
+    hi_a = np.full(n, -math.inf)
+    for j in range(nb):
+        pj, lj, vj = pos[j], live[j], val[j]
+        num = num + np.where(pj, pri[j] * vj, 0.0)
+        den = den + np.where(pj, pri[j], 0.0)
+        tot = tot + np.where(lj, vj, 0.0)
+        lo_p = np.where(pj & (vj < lo_p), vj, lo_p)
+        hi_p = np.where(pj & (vj > hi_p), vj, hi_p)
+        lo_a = np.where(lj & (vj < lo_a), vj, lo_a)
+        hi_a = np.where(lj & (vj > hi_a), vj, hi_a)
+    n_live = live.sum(axis=0).astype(np.int64)
+    has_pos = den > 0.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fused = _np_bound(num / den, lo_p, hi_p)
+        mean = _np_bound(tot / n_live, lo_a, hi_a)
+
+    mode = np.full(n, int(Mode.IDLE), dtype=np.int8)
+    mode[n_live > 0] = int(Mode.FALLBACK)
+    mode[has_pos] = int(Mode.FUSED)
+    mode[any_over] = int(Mode.OVERRIDE)
+    raw = np.where(any_over, over_val, np.where(has_pos, fused, mean))
+    out = _np_bound(raw, spec.lo, spec.hi)
+    clamped = out != raw
+    idle = mode == int(Mode.IDLE)
+    if idle.any():
+        first = _np_bound(np.array([spec.idle.value]), spec.lo, spec.hi)[0]
+        if spec.idle.rule == "fixed":
+            out[idle] = first
+            clamped[idle] = first != spec.idle.value
+        else:  # hold: the previous output, the initial value before any
+            prev = np.maximum.accumulate(np.where(~idle, np.arange(n), -1))
+            held = np.where(prev >= 0, out[np.maximum(prev, 0)], first)
+            out = np.where(idle, held, out)
+            clamped[idle] = False
+            lead = np.flatnonzero(idle & (prev < 0))
+            if lead.size:
+                clamped[lead[0]] = first != spec.idle.value
+    winner: list[str | None] = [None] * n
+    for i in np.flatnonzero(any_over).tolist():
+        winner[i] = behaviors[int(w_idx[i])]
+    return Replayed(name, spec.name, ticks, out, mode, winner, n_live, clamped, engine="batch")
+
+
+def _np_bound(x: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
+    """:func:`bbs_replay.fusion.bound`, elementwise, by the same strict comparisons."""
+    return np.where(x < lo, lo, np.where(x > hi, hi, x))
+
+
+# --------------------------------------------------------------------------- whole logs
+
+
+def effector_specs(agent: Mapping[str, Any]) -> dict[str, EffectorSpec]:
+    return {
+        str(c["name"]): EffectorSpec.from_json(c)
+        for c in agent["components"]
+        if c.get("kind") == "effector"
+    }
+
+
+def replay_log(
+    log: Any,
+    policy: str | Policy,
+    what_if: WhatIf | None = None,
+    *,
+    engine: Engine = "auto",
+    effectors: Sequence[str] | None = None,
+) -> dict[str, Replayed]:
+    """Re-fuse every effector of ``log`` (a :class:`recorders.runlog.RunLog`) at its logged
+    tick times under ``policy``, after ``what_if`` changes to the votes."""
+    pol = get_policy(policy) if isinstance(policy, str) else policy
+    cfg = log.config
+    what_if = what_if or WhatIf()
+    behaviors = set(cfg.behavior_names()) | set(log.votes["behavior"].unique().to_list())
+    what_if.check(behaviors, cfg.p_max)
+    p_max = what_if.p_max if what_if.p_max is not None else cfg.p_max
+    supersede = what_if.supersede if what_if.supersede is not None else cfg.supersede
+    votes = what_if.apply(log.votes, cfg.p_max)
+    specs = effector_specs(cfg.agent)
+    names = list(effectors) if effectors is not None else list(specs)
+    for e in names:
+        if e not in specs:
+            raise ConfigError(f"the log has no effector {e!r} (it has: {', '.join(specs)})")
+    by_eff = {k[0]: df for k, df in votes.partition_by("effector", as_dict=True).items()}
+    out_by_eff = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
+    result = {}
+    for e in names:
+        ticks = out_by_eff[e]["t_ns"].to_numpy() if e in out_by_eff else np.zeros(0, np.int64)
+        ev = by_eff.get(e, votes.clear())
+        result[e] = replay_effector(
+            ev, ticks, specs[e], pol, p_max=p_max, supersede=supersede, engine=engine
+        )
+    return result
+
+
+def compare(live: pl.DataFrame, rep: Replayed) -> dict[str, Any]:
+    """Replayed against live outputs of one effector at the same ticks (design issue 5)."""
+    lv = live["value"].to_numpy()
+    n = len(rep.value)
+    if len(lv) != n:
+        raise ConfigError(f"effector {rep.effector!r}: {len(lv)} live ticks, {n} replayed")
+    diff = np.abs(rep.value - lv)
+    changed = rep.value != lv
+    first = int(rep.t_ns[np.argmax(changed)]) if changed.any() else None
+    names = {int(m): m.name for m in Mode}
+    modes = {m.name: int((rep.mode == int(m)).sum()) for m in Mode}
+    live_modes = live["mode"].value_counts()
+    live_counts = dict.fromkeys(names.values(), 0)
+    for mname, cnt in zip(live_modes["mode"].to_list(), live_modes["count"].to_list(),
+                          strict=True):  # fmt: skip
+        live_counts[mname] = int(cnt)
+    live_mode_codes = (
+        live["mode"]
+        .replace_strict({m.name: int(m) for m in Mode}, default=0, return_dtype=pl.Int8)
+        .to_numpy()
+    )
+    return {
+        "effector": rep.effector,
+        "policy": rep.policy,
+        "ticks": n,
+        "max_abs_diff": float(diff.max()) if n else 0.0,
+        "mean_abs_diff": float(diff.mean()) if n else 0.0,
+        "rms_diff": float(np.sqrt(np.mean(diff * diff))) if n else 0.0,
+        "frac_changed": float(changed.mean()) if n else 0.0,
+        "first_divergence_ns": first,
+        "frac_mode_changed": float((rep.mode != live_mode_codes).mean()) if n else 0.0,
+        "modes": modes,
+        "live_modes": live_counts,
+        "errors": rep.errors,
+        "first_error": rep.first_error,
+    }
+
+
+def series(live: pl.DataFrame, rep: Replayed) -> pl.DataFrame:
+    """The per-tick series of one effector and policy, for CSV/Parquet export."""
+    names = {int(m): m.name for m in Mode}
+    return pl.DataFrame({
+        "policy": [rep.policy] * len(rep.value),
+        "effector": [rep.effector] * len(rep.value),
+        "t_ns": rep.t_ns,
+        "live_value": live["value"].to_numpy(),
+        "value": rep.value,
+        "abs_diff": np.abs(rep.value - live["value"].to_numpy()),
+        "live_mode": live["mode"].to_list(),
+        "mode": [names[int(m)] for m in rep.mode.tolist()],
+        "winner": rep.winner,
+        "n_live": rep.n_live,
+        "clamped": rep.clamped,
+    })  # fmt: skip
+
+
+def outputs_frame(rep: Replayed) -> pl.DataFrame:
+    """A replay in the shape of the log's ``outputs`` frame (for analyzers)."""
+    names = {int(m): m.name for m in Mode}
+    return pl.DataFrame({
+        "effector": [rep.effector] * len(rep.value),
+        "t_ns": rep.t_ns,
+        "value": rep.value,
+        "mode": [names[int(m)] for m in rep.mode.tolist()],
+        "n_live": rep.n_live,
+        "winner": rep.winner,
+        "clamped": rep.clamped,
+    }, schema_overrides={"winner": pl.Utf8, "t_ns": pl.Int64})  # fmt: skip
