@@ -1,0 +1,171 @@
+"""The boat's sensors: a camera blob finder, a position sensor and a sonar fan.
+
+Each reads the world's ground truth at its own rate and adds seeded noise from
+``world.rng(name)`` (seeded by the run seed and the sensor's name only). Angles are radians,
+bearings relative to the bow, positive to port (left).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+from ..components import FieldType, Sensor
+from ..timeutil import hz, millis
+from .scenario import DOCK_COLOR, CameraSpec, PositionSpec, SonarSpec
+from .world import CanalWorld
+
+_TWO_PI = 2 * math.pi
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+class Camera(Sensor):
+    """Blob finder: buoys (within ``range_m``) and the dock (within ``dock_range_m``) inside
+    the field of view. Per blob: ``bearing`` (rad), ``range`` (m), ``size`` (apparent angular
+    size, rad) and ``color``; each is detected with probability ``p_detect`` falling to half
+    of it at the edge of range, and carries Gaussian bearing and proportional range noise."""
+
+    fields: ClassVar[Mapping[str, FieldType]] = {
+        "count": "int64",
+        "bearing": "repeated double",
+        "range": "repeated double",
+        "size": "repeated double",
+        "color": "repeated string",
+    }
+
+    def __init__(self, name: str, world: CanalWorld, spec: CameraSpec) -> None:
+        super().__init__(
+            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
+        )
+        self.world = world
+        self.half_fov = math.radians(spec.fov_deg) / 2
+        self.spec = spec
+        self.bearing_sd = math.radians(spec.bearing_noise_deg)
+        d = world.dock
+        dock_size = max(world.dock.radius * 0.5, 1.0)
+        self.targets = [(x, y, c, r, spec.range_m) for x, y, c, r in world.buoys]
+        self.targets.append((d.x, d.y, DOCK_COLOR, dock_size, spec.dock_range_m))
+
+    def sample(self, t_ns: int) -> Mapping[str, Any]:
+        w = self.world
+        b = w.boat
+        rng = w.rng(self.name)
+        gauss, rand = rng.gauss, rng.random
+        spec = self.spec
+        bearings: list[float] = []
+        ranges: list[float] = []
+        sizes: list[float] = []
+        colors: list[str] = []
+        for x, y, color, radius, max_range in self.targets:
+            dx, dy = x - b.x, y - b.y
+            rng_m = math.hypot(dx, dy)
+            if rng_m > max_range or rng_m < 0.3:
+                continue
+            bearing = _wrap(math.atan2(dy, dx) - b.heading)
+            if abs(bearing) > self.half_fov:
+                continue
+            if rand() > spec.p_detect * (1.0 - 0.5 * rng_m / max_range):
+                continue
+            measured = max(0.1, rng_m * (1.0 + gauss(0.0, spec.range_noise_frac)))
+            bearings.append(_wrap(bearing + gauss(0.0, self.bearing_sd)))
+            ranges.append(measured)
+            sizes.append(2.0 * math.atan2(radius, measured))
+            colors.append(color)
+        return {
+            "count": len(colors),
+            "bearing": bearings,
+            "range": ranges,
+            "size": sizes,
+            "color": colors,
+        }
+
+
+class Position(Sensor):
+    """Position fix: ``x``, ``y`` (m), ``heading`` (rad), ``speed`` (m/s through the water),
+    each with Gaussian noise."""
+
+    fields: ClassVar[Mapping[str, FieldType]] = {
+        "x": "double",
+        "y": "double",
+        "heading": "double",
+        "speed": "double",
+    }
+
+    def __init__(self, name: str, world: CanalWorld, spec: PositionSpec) -> None:
+        super().__init__(
+            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
+        )
+        self.world = world
+        self.spec = spec
+        self.heading_sd = math.radians(spec.heading_noise_deg)
+
+    def sample(self, t_ns: int) -> Mapping[str, Any]:
+        w = self.world
+        b = w.boat
+        gauss = w.rng(self.name).gauss
+        s = self.spec
+        return {
+            "x": b.x + gauss(0.0, s.xy_noise_m),
+            "y": b.y + gauss(0.0, s.xy_noise_m),
+            "heading": _wrap(b.heading + gauss(0.0, self.heading_sd)),
+            "speed": max(0.0, b.speed + gauss(0.0, s.speed_noise_mps)),
+        }
+
+
+class Sonar(Sensor):
+    """A fan of ``beams`` beams spread evenly over ``fan_deg`` around the bow; each gives the
+    range (m) to the nearest bank or obstacle along it, ``range_m`` if nothing is nearer.
+    Gaussian range noise; a beam drops out (reads ``range_m``) with probability
+    ``dropout``. Buoys are too small to return an echo."""
+
+    fields: ClassVar[Mapping[str, FieldType]] = {
+        "angles": "repeated double",
+        "ranges": "repeated double",
+    }
+
+    def __init__(self, name: str, world: CanalWorld, spec: SonarSpec) -> None:
+        super().__init__(
+            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
+        )
+        self.world = world
+        self.spec = spec
+        half = math.radians(spec.fan_deg) / 2
+        n = spec.beams
+        self.angles = [-half + 2 * half * i / (n - 1) for i in range(n)]
+
+    def sample(self, t_ns: int) -> Mapping[str, Any]:
+        w = self.world
+        b = w.boat
+        rng = w.rng(self.name)
+        gauss, rand = rng.gauss, rng.random
+        max_r = self.spec.range_m
+        noise = self.spec.noise_m
+        dropout = self.spec.dropout
+        width = w.width
+        obstacles = [(m.x - b.x, m.y - b.y, m.radius) for m in w.movers]
+        ranges: list[float] = []
+        for a in self.angles:
+            h = b.heading + a
+            ux, uy = math.cos(h), math.sin(h)
+            r = max_r
+            if uy < -1e-9:
+                r = min(r, -b.y / uy)
+            elif uy > 1e-9:
+                r = min(r, (width - b.y) / uy)
+            for ox, oy, rad in obstacles:
+                along = ox * ux + oy * uy
+                if along <= 0.0 or along - rad >= r:
+                    continue
+                perp2 = ox * ox + oy * oy - along * along
+                if perp2 < rad * rad:
+                    r = min(r, along - math.sqrt(rad * rad - perp2))
+            if rand() < dropout:
+                r = max_r
+            elif r < max_r:
+                r = min(max_r, max(0.0, r + gauss(0.0, noise)))
+            ranges.append(r)
+        return {"angles": list(self.angles), "ranges": ranges}
