@@ -76,6 +76,95 @@ class Replayed:
     engine: str = "generic"
 
 
+@dataclass
+class VoteArrays:
+    """One effector's votes as numpy columns, sorted by ``(arrival_ns, seq)``;
+    ``behavior`` holds codes into ``names`` (sorted, so code order is summation order)."""
+
+    effector: str
+    names: list[str]
+    behavior: np.ndarray
+    value: np.ndarray
+    priority: np.ndarray
+    lifetime_ns: np.ndarray
+    cast_ns: np.ndarray
+    arrival_ns: np.ndarray
+    seq: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.value)
+
+    @classmethod
+    def from_frame(
+        cls, df: pl.DataFrame, effector: str = "", behaviors: Iterable[str] = ()
+    ) -> VoteArrays:
+        names, codes = _names_and_codes(df["behavior"], behaviors)
+        return cls(
+            effector,
+            names,
+            codes,
+            df["value"].to_numpy(),
+            df["priority"].to_numpy(),
+            df["lifetime_ns"].to_numpy(),
+            df["cast_ns"].to_numpy(),
+            df["arrival_ns"].to_numpy(),
+            df["seq"].to_numpy(),
+        )
+
+    def take(self, rows: np.ndarray, effector: str) -> VoteArrays:
+        return VoteArrays(
+            effector, self.names, self.behavior[rows], self.value[rows], self.priority[rows],
+            self.lifetime_ns[rows], self.cast_ns[rows], self.arrival_ns[rows], self.seq[rows],
+        )  # fmt: skip
+
+    def to_votes(self) -> list[Vote]:
+        names = self.names
+        return [
+            Vote(names[b], self.effector, x, p, life, cast, arr, seq)
+            for b, x, p, life, cast, arr, seq in zip(
+                self.behavior.tolist(),
+                self.value.tolist(),
+                self.priority.tolist(),
+                self.lifetime_ns.tolist(),
+                self.cast_ns.tolist(),
+                self.arrival_ns.tolist(),
+                self.seq.tolist(),
+                strict=True,
+            )
+        ]
+
+
+def _codes(col: pl.Series, names: list[str]) -> np.ndarray:
+    """Integer codes of a string column into ``names`` (an Enum cast: no Python loop)."""
+    if not names:
+        return np.zeros(0, dtype=np.int64)
+    return col.cast(pl.Enum(names)).to_physical().to_numpy().astype(np.int64)
+
+
+def _groups(codes: np.ndarray, n_names: int) -> dict[int, np.ndarray]:
+    """Row indices per code, each in the original row order, for the codes present.
+    One stable (radix) sort instead of a pass per code."""
+    order = np.argsort(codes.astype(np.int16 if n_names < 2**15 else np.int64), kind="stable")
+    # (numpy sorts small integers stably by radix: linear time)
+    counts = np.bincount(codes, minlength=n_names)
+    bounds = np.concatenate(([0], np.cumsum(counts)))
+    return {c: order[bounds[c] : bounds[c + 1]] for c in range(n_names) if counts[c]}
+
+
+def _names_and_codes(col: pl.Series, expected: Iterable[str]) -> tuple[list[str], np.ndarray]:
+    """Sorted distinct names of ``col`` and its codes; tries the names the log's
+    configuration declares first (cheap), and finds the distinct values only if some
+    value is not among them."""
+    names = sorted(set(expected))
+    if names:
+        try:
+            return names, _codes(col, names)
+        except pl.exceptions.InvalidOperationError:
+            pass
+    names = sorted(col.unique().to_list())
+    return names, _codes(col, names)
+
+
 # --------------------------------------------------------------------------- what-if
 
 
@@ -146,25 +235,29 @@ class WhatIf:
         df = votes
         if self.drop:
             df = df.filter(~pl.col("behavior").is_in(list(self.drop)))
-        new_p_max = self.p_max if self.p_max is not None else p_max
-        prio = pl.col("priority")
-        if self.p_max is not None:
-            prio = pl.when(prio == p_max).then(pl.lit(new_p_max)).otherwise(prio)
-        for b, f in self.scale_priority.items():
-            prio = pl.when(pl.col("behavior") == b).then(prio * f).otherwise(prio)
-        for b, p in self.set_priority.items():
-            prio = pl.when(pl.col("behavior") == b).then(pl.lit(float(p))).otherwise(prio)
-        df = df.with_columns(prio.clip(0.0, new_p_max).alias("priority"))
-        life = pl.col("lifetime_ns").cast(pl.Float64)
-        for b, f in self.scale_lifetime.items():
-            cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
-            life = pl.when(cond).then(life * f).otherwise(life)
-        df = df.with_columns(life.round().cast(pl.Int64).clip(1, None).alias("lifetime_ns"))
-        arr = pl.col("arrival_ns")
-        for b, ns in self.add_latency_ns.items():
-            cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
-            arr = pl.when(cond).then(arr + ns).otherwise(arr)
-        return df.with_columns(arr.alias("arrival_ns")).sort(["arrival_ns", "seq"])
+        if self.p_max is not None or self.scale_priority or self.set_priority:
+            new_p_max = self.p_max if self.p_max is not None else p_max
+            prio = pl.col("priority")
+            if self.p_max is not None:
+                prio = pl.when(prio == p_max).then(pl.lit(new_p_max)).otherwise(prio)
+            for b, f in self.scale_priority.items():
+                prio = pl.when(pl.col("behavior") == b).then(prio * f).otherwise(prio)
+            for b, p in self.set_priority.items():
+                prio = pl.when(pl.col("behavior") == b).then(pl.lit(float(p))).otherwise(prio)
+            df = df.with_columns(prio.clip(0.0, new_p_max).alias("priority"))
+        if self.scale_lifetime:
+            life = pl.col("lifetime_ns").cast(pl.Float64)
+            for b, f in self.scale_lifetime.items():
+                cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
+                life = pl.when(cond).then(life * f).otherwise(life)
+            df = df.with_columns(life.round().cast(pl.Int64).clip(1, None).alias("lifetime_ns"))
+        if self.add_latency_ns:
+            arr = pl.col("arrival_ns")
+            for b, ns in self.add_latency_ns.items():
+                cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
+                arr = pl.when(cond).then(arr + ns).otherwise(arr)
+            df = df.with_columns(arr.alias("arrival_ns")).sort(["arrival_ns", "seq"])
+        return df
 
 
 def _who(b: str) -> str:
@@ -175,7 +268,7 @@ def _who(b: str) -> str:
 
 
 def replay_effector(
-    votes: pl.DataFrame,
+    votes: VoteArrays | pl.DataFrame,
     ticks: np.ndarray,
     spec: EffectorSpec,
     policy: Policy,
@@ -183,19 +276,37 @@ def replay_effector(
     p_max: float,
     supersede: bool,
     engine: Engine = "auto",
+    groups: Mapping[int, np.ndarray] | None = None,
 ) -> Replayed:
-    """Re-fuse one effector's ``votes`` (sorted by ``(arrival_ns, seq)``) at ``ticks``."""
-    slots = policy.uses_supersede(supersede)
-    batchable = policy.fuse is _weighted and slots and policy.live_rule == "lifetime"
-    if engine == "batch" and not batchable:
+    """Re-fuse one effector's ``votes`` (sorted by ``(arrival_ns, seq)``) at ``ticks``.
+
+    ``groups`` (behavior code to row indices into ``votes``, rows in order) lets the caller
+    pass votes of several effectors and select this one's without copying."""
+    if isinstance(votes, pl.DataFrame):
+        votes = VoteArrays.from_frame(votes, spec.name)
+    if engine == "batch" and not batchable(policy, supersede):
         raise ConfigError(f"the batch engine does not support policy {policy.name!r} here")
-    if engine == "batch" or (engine == "auto" and batchable):
-        return _weighted_batch(votes, ticks, spec, policy.name, p_max)
-    return _generic(votes, ticks, spec, policy, p_max=p_max, supersede=slots)
+    if engine == "batch" or (engine == "auto" and batchable(policy, supersede)):
+        if groups is None:
+            groups = _groups(votes.behavior, len(votes.names))
+        return _weighted_batch(votes, groups, ticks, spec, policy.name, p_max)
+    if groups is not None:
+        votes = votes.take(np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()])),
+                           spec.name)  # fmt: skip
+    return _generic(votes, ticks, spec, policy, p_max=p_max, supersede=policy.uses_supersede(
+        supersede))  # fmt: skip
+
+
+def batchable(policy: Policy, supersede: bool) -> bool:
+    """Whether the batch engine computes ``policy`` (``weighted`` with one slot per behavior)."""
+    return (
+        policy.fuse is _weighted and policy.uses_supersede(supersede)
+        and policy.live_rule == "lifetime"
+    )  # fmt: skip
 
 
 def _generic(
-    votes: pl.DataFrame,
+    votes: VoteArrays,
     ticks: np.ndarray,
     spec: EffectorSpec,
     policy: Policy,
@@ -204,10 +315,7 @@ def _generic(
     supersede: bool,
 ) -> Replayed:
     live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
-    cols = [votes[c].to_list() for c in
-            ("behavior", "effector", "value", "priority", "lifetime_ns", "cast_ns",
-             "arrival_ns", "seq")]  # fmt: skip
-    all_votes = [Vote(*row) for row in zip(*cols, strict=True)]
+    all_votes = votes.to_votes()
     n = len(ticks)
     value = np.empty(n, dtype=np.float64)
     mode = np.empty(n, dtype=np.int8)
@@ -238,57 +346,65 @@ def _generic(
 
 
 def _weighted_batch(
-    votes: pl.DataFrame, ticks: np.ndarray, spec: EffectorSpec, name: str, p_max: float
+    votes: VoteArrays,
+    groups: Mapping[int, np.ndarray],
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    name: str,
+    p_max: float,
 ) -> Replayed:
-    """``weighted`` with one slot per behavior, vectorized over ticks (see module doc)."""
+    """``weighted`` with one slot per behavior, vectorized over ticks (see module doc).
+    ``groups`` maps behavior codes, in increasing (= name = summation) order, to rows."""
     n = len(ticks)
-    behaviors = sorted(votes["behavior"].unique().to_list())
+    behaviors = [votes.names[c] for c in groups]
     nb = len(behaviors)
     val = np.zeros((nb, n))
     pri = np.zeros((nb, n))
     arr = np.zeros((nb, n), dtype=np.int64)
-    seq = np.zeros((nb, n), dtype=np.int64)
+    src = np.zeros((nb, n), dtype=np.int64)  # the row of each slot's vote
     live = np.zeros((nb, n), dtype=bool)
-    parts = {k[0]: df for k, df in votes.partition_by("behavior", as_dict=True).items()}
-    for j, b in enumerate(behaviors):
-        df = parts[b]
-        a = df["arrival_ns"].to_numpy()
+    for j, rows in enumerate(groups.values()):
+        a = votes.arrival_ns[rows]
         idx = np.searchsorted(a, ticks, side="right") - 1  # latest arrival <= t (last seq)
         has = idx >= 0
-        ii = np.where(has, idx, 0)
-        arr[j] = a[ii]
-        live[j] = has & (ticks < arr[j] + df["lifetime_ns"].to_numpy()[ii])
-        val[j] = df["value"].to_numpy()[ii]
-        pri[j] = df["priority"].to_numpy()[ii]
-        seq[j] = df["seq"].to_numpy()[ii]
+        ii = rows[np.where(has, idx, 0)]
+        arr[j] = votes.arrival_ns[ii]
+        live[j] = has & (ticks < arr[j] + votes.lifetime_ns[ii])
+        val[j] = votes.value[ii]
+        pri[j] = votes.priority[ii]
+        src[j] = ii
 
     # 1. override: the live p_max vote with the largest (arrival, seq)
     over = live & (pri == p_max)
     any_over = over.any(axis=0)
-    key_a = np.where(over, arr, _I64_MIN).max(axis=0, initial=_I64_MIN)
-    cand = over & (arr == key_a)
-    w_idx = np.where(cand, seq, _I64_MIN).argmax(axis=0) if nb else np.zeros(n, dtype=np.int64)
-    cols = np.arange(n)
-    over_val = val[w_idx, cols] if nb else np.zeros(n)
+    w_idx = np.zeros(n, dtype=np.int64)
+    over_val = np.zeros(n)
+    hit = np.flatnonzero(any_over)
+    if hit.size:  # only the override ticks need the (arrival, seq) comparison
+        o, a = over[:, hit], arr[:, hit]
+        key_a = np.where(o, a, _I64_MIN).max(axis=0)
+        cand = o & (a == key_a)
+        w = np.where(cand, votes.seq[src[:, hit]], _I64_MIN).argmax(axis=0)
+        w_idx[hit] = w
+        over_val[hit] = val[w, hit]
 
     # 2. fused / 3. fallback: sums column by column in behavior order, as the scalar loop
     pos = live & (pri > 0.0)
     num = np.zeros(n)
     den = np.zeros(n)
     tot = np.zeros(n)
-    lo_p = np.full(n, math.inf)
-    hi_p = np.full(n, -math.inf)
-    lo_a = np.full(n, math.inf)
-    hi_a = np.full(n, -math.inf)
     for j in range(nb):
-        pj, lj, vj = pos[j], live[j], val[j]
-        num = num + np.where(pj, pri[j] * vj, 0.0)
+        pj = pos[j]
+        num = num + np.where(pj, pri[j] * val[j], 0.0)
         den = den + np.where(pj, pri[j], 0.0)
-        tot = tot + np.where(lj, vj, 0.0)
-        lo_p = np.where(pj & (vj < lo_p), vj, lo_p)
-        hi_p = np.where(pj & (vj > hi_p), vj, hi_p)
-        lo_a = np.where(lj & (vj < lo_a), vj, lo_a)
-        hi_a = np.where(lj & (vj > hi_a), vj, hi_a)
+        tot = tot + np.where(live[j], val[j], 0.0)
+    # The bounds may come from numpy's reductions: of equal minima only 0.0 and -0.0 differ
+    # in bits, and a mean of values >= ±0 is never < 0 (nor one of values <= ±0 > 0), so a
+    # zero bound never changes the result.
+    lo_p = np.where(pos, val, math.inf).min(axis=0, initial=math.inf)
+    hi_p = np.where(pos, val, -math.inf).max(axis=0, initial=-math.inf)
+    lo_a = np.where(live, val, math.inf).min(axis=0, initial=math.inf)
+    hi_a = np.where(live, val, -math.inf).max(axis=0, initial=-math.inf)
     n_live = live.sum(axis=0).astype(np.int64)
     has_pos = den > 0.0
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -351,8 +467,9 @@ def replay_log(
     pol = get_policy(policy) if isinstance(policy, str) else policy
     cfg = log.config
     what_if = what_if or WhatIf()
-    behaviors = set(cfg.behavior_names()) | set(log.votes["behavior"].unique().to_list())
-    what_if.check(behaviors, cfg.p_max)
+    if not what_if.is_empty():
+        behaviors = set(cfg.behavior_names()) | set(log.votes["behavior"].unique().to_list())
+        what_if.check(behaviors, cfg.p_max)
     p_max = what_if.p_max if what_if.p_max is not None else cfg.p_max
     supersede = what_if.supersede if what_if.supersede is not None else cfg.supersede
     votes = what_if.apply(log.votes, cfg.p_max)
@@ -361,15 +478,23 @@ def replay_log(
     for e in names:
         if e not in specs:
             raise ConfigError(f"the log has no effector {e!r} (it has: {', '.join(specs)})")
-    by_eff = {k[0]: df for k, df in votes.partition_by("effector", as_dict=True).items()}
-    out_by_eff = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
+    arrays = VoteArrays.from_frame(votes, "", cfg.behavior_names())
+    eff_names, eff_codes = _names_and_codes(votes["effector"], specs)
+    out_names, out_codes = _names_and_codes(log.outputs["effector"], specs)
+    out_t = log.outputs["t_ns"].to_numpy()
+    out_rows = _groups(out_codes, len(out_names))
+    nbeh = len(arrays.names)
+    # one stable sort by (effector, behavior) gives every effector's behavior groups
+    pair_rows = _groups(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
     result = {}
     for e in names:
-        ticks = out_by_eff[e]["t_ns"].to_numpy() if e in out_by_eff else np.zeros(0, np.int64)
-        ev = by_eff.get(e, votes.clear())
+        ticks = out_t[out_rows[out_names.index(e)]] if e in out_names else out_t[:0]
+        base = eff_names.index(e) * nbeh if e in eff_names else -nbeh
+        groups = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
         result[e] = replay_effector(
-            ev, ticks, specs[e], pol, p_max=p_max, supersede=supersede, engine=engine
-        )
+            arrays, ticks, specs[e], pol, p_max=p_max, supersede=supersede, engine=engine,
+            groups=groups,
+        )  # fmt: skip
     return result
 
 

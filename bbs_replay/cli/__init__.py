@@ -39,7 +39,7 @@ def main() -> None:
 
 def _register() -> None:
     # Each command lives in its own module; importing it adds it to ``main``.
-    from . import cmd_policies  # noqa: F401
+    from . import cmd_policies, cmd_replay  # noqa: F401
 
 
 _register()
