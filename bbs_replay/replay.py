@@ -289,7 +289,8 @@ def replay_effector(
     if engine == "batch" or (engine == "auto" and batchable(policy, supersede)):
         if groups is None:
             groups = _groups(votes.behavior, len(votes.names))
-        return _weighted_batch(votes, groups, ticks, spec, policy.name, p_max)
+        return fuse_slots(slot_table(votes, groups, ticks, spec.name), spec, p_max,
+                          name=policy.name)  # fmt: skip
     if groups is not None:
         votes = votes.take(np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()])),
                            spec.name)  # fmt: skip
@@ -345,23 +346,40 @@ def _generic(
                     errors, first_error, "generic")  # fmt: skip
 
 
-def _weighted_batch(
-    votes: VoteArrays,
-    groups: Mapping[int, np.ndarray],
-    ticks: np.ndarray,
-    spec: EffectorSpec,
-    name: str,
-    p_max: float,
-) -> Replayed:
-    """``weighted`` with one slot per behavior, vectorized over ticks (see module doc).
-    ``groups`` maps behavior codes, in increasing (= name = summation) order, to rows."""
+@dataclass
+class SlotTable:
+    """One effector's vote slots at each tick, with one slot per behavior (supersede):
+    ``value[j, i]``, ``priority[j, i]``, ``arrival[j, i]`` describe the vote behavior ``j``
+    holds at tick ``i``, and ``live[j, i]`` whether it is live then. Rows are in behavior-name
+    order, the summation order. The analyzers use it to re-fuse subsets of behaviors."""
+
+    effector: str
+    behaviors: list[str]
+    ticks: np.ndarray
+    value: np.ndarray
+    priority: np.ndarray
+    arrival: np.ndarray
+    live: np.ndarray
+    src: np.ndarray  # row of each slot's vote in the VoteArrays
+    seq_of_rows: np.ndarray
+
+    def seq(self, cols: np.ndarray) -> np.ndarray:
+        """``seq`` of the slots' votes at the given tick columns."""
+        return np.asarray(self.seq_of_rows[self.src[:, cols]])
+
+
+def slot_table(
+    votes: VoteArrays, groups: Mapping[int, np.ndarray], ticks: np.ndarray, effector: str
+) -> SlotTable:
+    """Gather each behavior's latest arrived vote at every tick (``searchsorted``).
+    ``groups`` maps behavior codes, in increasing (= name) order, to their rows."""
     n = len(ticks)
     behaviors = [votes.names[c] for c in groups]
     nb = len(behaviors)
     val = np.zeros((nb, n))
     pri = np.zeros((nb, n))
     arr = np.zeros((nb, n), dtype=np.int64)
-    src = np.zeros((nb, n), dtype=np.int64)  # the row of each slot's vote
+    src = np.zeros((nb, n), dtype=np.int64)
     live = np.zeros((nb, n), dtype=bool)
     for j, rows in enumerate(groups.values()):
         a = votes.arrival_ns[rows]
@@ -373,6 +391,24 @@ def _weighted_batch(
         val[j] = votes.value[ii]
         pri[j] = votes.priority[ii]
         src[j] = ii
+    return SlotTable(effector, behaviors, ticks, val, pri, arr, live, src, votes.seq)
+
+
+def fuse_slots(
+    table: SlotTable,
+    spec: EffectorSpec,
+    p_max: float,
+    *,
+    include: np.ndarray | None = None,
+    name: str = "weighted",
+) -> Replayed:
+    """``weighted`` over a slot table, vectorized over ticks, bit-identical to the scalar
+    policy (see the module doc). ``include`` (a bool per behavior) re-fuses as if only those
+    behaviors had voted: leave-one-out and Shapley values use it."""
+    n = len(table.ticks)
+    nb = len(table.behaviors)
+    val, pri, arr = table.value, table.priority, table.arrival
+    live = table.live if include is None else table.live & include[:, None]
 
     # 1. override: the live p_max vote with the largest (arrival, seq)
     over = live & (pri == p_max)
@@ -384,11 +420,11 @@ def _weighted_batch(
         o, a = over[:, hit], arr[:, hit]
         key_a = np.where(o, a, _I64_MIN).max(axis=0)
         cand = o & (a == key_a)
-        w = np.where(cand, votes.seq[src[:, hit]], _I64_MIN).argmax(axis=0)
+        w = np.where(cand, table.seq(hit), _I64_MIN).argmax(axis=0)
         w_idx[hit] = w
         over_val[hit] = val[w, hit]
 
-    # 2. fused / 3. fallback: sums column by column in behavior order, as the scalar loop
+    # 2. fused / 3. fallback: sums row by row in behavior order, as the scalar loop adds
     pos = live & (pri > 0.0)
     num = np.zeros(n)
     den = np.zeros(n)
@@ -433,9 +469,10 @@ def _weighted_batch(
             if lead.size:
                 clamped[lead[0]] = first != spec.idle.value
     winner: list[str | None] = [None] * n
-    for i in np.flatnonzero(any_over).tolist():
-        winner[i] = behaviors[int(w_idx[i])]
-    return Replayed(name, spec.name, ticks, out, mode, winner, n_live, clamped, engine="batch")
+    for i in hit.tolist():
+        winner[i] = table.behaviors[int(w_idx[i])]
+    return Replayed(name, spec.name, table.ticks, out, mode, winner, n_live, clamped,
+                    engine="batch")  # fmt: skip
 
 
 def _np_bound(x: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
@@ -454,24 +491,32 @@ def effector_specs(agent: Mapping[str, Any]) -> dict[str, EffectorSpec]:
     }
 
 
-def replay_log(
-    log: Any,
-    policy: str | Policy,
-    what_if: WhatIf | None = None,
-    *,
-    engine: Engine = "auto",
-    effectors: Sequence[str] | None = None,
-) -> dict[str, Replayed]:
-    """Re-fuse every effector of ``log`` (a :class:`recorders.runlog.RunLog`) at its logged
-    tick times under ``policy``, after ``what_if`` changes to the votes."""
-    pol = get_policy(policy) if isinstance(policy, str) else policy
+@dataclass
+class Prepared:
+    """A log's votes after what-if changes, grouped per effector and behavior, with each
+    effector's logged tick times: what every engine and analyzer starts from."""
+
+    arrays: VoteArrays
+    groups: dict[str, dict[int, np.ndarray]]  # effector -> behavior code -> rows
+    ticks: dict[str, np.ndarray]
+    specs: dict[str, EffectorSpec]
+    p_max: float
+    supersede: bool
+
+    def slot_table(self, effector: str) -> SlotTable:
+        return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector)
+
+
+def prepare(
+    log: Any, what_if: WhatIf | None = None, effectors: Sequence[str] | None = None
+) -> Prepared:
+    """Apply ``what_if`` to ``log`` (a :class:`recorders.runlog.RunLog`) and group its votes.
+    Refuses a what-if naming a behavior the log lacks, or an unknown effector."""
     cfg = log.config
     what_if = what_if or WhatIf()
     if not what_if.is_empty():
         behaviors = set(cfg.behavior_names()) | set(log.votes["behavior"].unique().to_list())
         what_if.check(behaviors, cfg.p_max)
-    p_max = what_if.p_max if what_if.p_max is not None else cfg.p_max
-    supersede = what_if.supersede if what_if.supersede is not None else cfg.supersede
     votes = what_if.apply(log.votes, cfg.p_max)
     specs = effector_specs(cfg.agent)
     names = list(effectors) if effectors is not None else list(specs)
@@ -486,16 +531,48 @@ def replay_log(
     nbeh = len(arrays.names)
     # one stable sort by (effector, behavior) gives every effector's behavior groups
     pair_rows = _groups(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
-    result = {}
+    groups, ticks = {}, {}
     for e in names:
-        ticks = out_t[out_rows[out_names.index(e)]] if e in out_names else out_t[:0]
+        ticks[e] = out_t[out_rows[out_names.index(e)]] if e in out_names else out_t[:0]
         base = eff_names.index(e) * nbeh if e in eff_names else -nbeh
-        groups = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
-        result[e] = replay_effector(
-            arrays, ticks, specs[e], pol, p_max=p_max, supersede=supersede, engine=engine,
-            groups=groups,
-        )  # fmt: skip
-    return result
+        groups[e] = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
+    return Prepared(
+        arrays,
+        groups,
+        ticks,
+        {e: specs[e] for e in names},
+        what_if.p_max if what_if.p_max is not None else cfg.p_max,
+        what_if.supersede if what_if.supersede is not None else cfg.supersede,
+    )
+
+
+def replay_log(
+    log: Any,
+    policy: str | Policy,
+    what_if: WhatIf | None = None,
+    *,
+    engine: Engine = "auto",
+    effectors: Sequence[str] | None = None,
+    prepared: Prepared | None = None,
+) -> dict[str, Replayed]:
+    """Re-fuse every effector of ``log`` (a :class:`recorders.runlog.RunLog`) at its logged
+    tick times under ``policy``, after ``what_if`` changes to the votes (or from an already
+    ``prepared`` log, to replay several policies without regrouping)."""
+    pol = get_policy(policy) if isinstance(policy, str) else policy
+    prep = prepared if prepared is not None else prepare(log, what_if, effectors)
+    return {
+        e: replay_effector(
+            prep.arrays,
+            prep.ticks[e],
+            spec,
+            pol,
+            p_max=prep.p_max,
+            supersede=prep.supersede,
+            engine=engine,
+            groups=prep.groups[e],
+        )
+        for e, spec in prep.specs.items()
+    }
 
 
 def compare(live: pl.DataFrame, rep: Replayed) -> dict[str, Any]:

@@ -9,7 +9,7 @@ import click
 import polars as pl
 
 from ..errors import BBSError
-from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, replay_log, series
+from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, series
 from ..timeutil import to_seconds
 from . import main
 from .output import dump_json, format_option, output_option, text_table, write_table
@@ -50,8 +50,9 @@ def run_replay(
     rows: list[dict[str, Any]] = []
     frames: list[pl.DataFrame] = []
     outputs = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
+    prepared = prepare(log, what_if, effectors)
     for pol in policies:
-        replayed = replay_log(log, pol, what_if, engine=engine, effectors=effectors)
+        replayed = replay_log(log, pol, engine=engine, prepared=prepared)
         for eff, rep in replayed.items():
             live = outputs.get(eff, log.outputs.clear())
             rows.append(compare(live, rep))
