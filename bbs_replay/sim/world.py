@@ -133,7 +133,7 @@ class CanalWorld:
         self._a_speed = self._a_turn = 0.0
         self.next_buoy = 0
         self.buoys_passed = 0
-        self.buoys_missed = 0
+        self.buoys_skipped = 0
         self.collisions = 0
         self.contacts: list[tuple[int, str]] = []  # (t_ns, what) of each collision
         self.passes: list[tuple[int, int]] = []  # (t_ns, buoy index) of each pass
@@ -212,7 +212,7 @@ class CanalWorld:
         return {
             "buoys_passed": self.buoys_passed,
             "buoys_total": len(self.buoys),
-            "buoys_missed": self.buoys_missed,
+            "buoys_missed": len(self.buoys) - self.buoys_passed,
             "collisions": self.collisions,
             "min_clearance_m": round(self.min_clearance, 6),
             "docked": docked,
@@ -297,7 +297,7 @@ class CanalWorld:
         for j in range(self.next_buoy, len(self.buoys)):
             x, y, _, _ = self.buoys[j]
             if (b.x - x) ** 2 + (b.y - y) ** 2 <= d2:
-                self.buoys_missed += j - self.next_buoy
+                self.buoys_skipped += j - self.next_buoy
                 self.buoys_passed += 1
                 self.passes.append((self.t_ns or 0, j))
                 self.next_buoy = j + 1
