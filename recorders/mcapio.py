@@ -1,0 +1,288 @@
+"""A lean chunked MCAP writer for the recorder's hot path.
+
+``mcap.writer.Writer`` costs about 3 µs per message in Python; this writer appends message
+records packed by the caller (one ``struct.pack``) to the open chunk and keeps the chunk's
+message index as flat integer lists, about 0.5 µs per message. Every other record (header,
+schema, channel, chunk, message index, metadata, summary, footer) is written with the
+``mcap.records`` classes, so the file layout is the standard one: chunks followed by their
+message indexes, then a summary with schemas, channels, statistics, chunk indexes, metadata
+indexes and summary offsets.
+
+Memory is bounded by ``chunk_size`` plus one chunk index per closed chunk. A chunk is closed
+when it exceeds ``chunk_size`` or when ``flush_interval_s`` of wall time has passed since the
+last close, and the stream is flushed after each chunk, so a writer that dies loses at most
+about that much.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+import zlib
+from collections import defaultdict
+from typing import IO, Any
+
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+MAGIC = b"\x89MCAP0\r\n"
+MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
+MESSAGE_HEADER_SIZE = MESSAGE_HEADER.size  # 31
+COMPRESSIONS = ("zstd", "lz4", "none")
+
+
+def _end(rb: RecordBuilder) -> bytes:
+    data: bytes = rb.end()  # type: ignore[no-untyped-call]
+    return data
+
+
+class ChunkedWriter:
+    """Writes one MCAP file; call :meth:`start`, add records, then :meth:`finish`."""
+
+    def __init__(
+        self,
+        stream: IO[bytes],
+        *,
+        compression: str = "zstd",
+        chunk_size: int = 1024 * 1024,
+        flush_interval_s: float = 1.0,
+    ) -> None:
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+        self._stream = stream
+        self._compression = compression
+        self._compress: Any = None
+        if compression == "zstd":
+            import zstandard
+
+            self._compress = zstandard.ZstdCompressor(level=3).compress
+        elif compression == "lz4":
+            import lz4.frame  # type: ignore[import-untyped]
+
+            self._compress = lz4.frame.compress
+        self.chunk_size = chunk_size
+        self.flush_interval_s = flush_interval_s
+        self._buf = bytearray()
+        self._index: dict[int, list[int]] = defaultdict(list)  # channel -> [t, off, t, off, ...]
+        self._n_in_chunk = 0
+        self._chunk_start = 0
+        self._chunk_end = 0
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: dict[int, int] = defaultdict(int)
+        self.message_count = 0
+        self._t_min: int | None = None
+        self._t_max = 0
+        self._last_flush = time.monotonic()
+        self._rb = RecordBuilder()
+        self._pos = 0
+        self.finished = False
+
+    # -- records outside chunks
+    def _write(self, data: bytes) -> None:
+        self._stream.write(data)
+        self._pos += len(data)
+
+    def _emit(self, record: Any) -> int:
+        """Write one top-level record; return its offset."""
+        offset = self._pos
+        record.write(self._rb)
+        self._write(_end(self._rb))
+        return offset
+
+    def start(self, profile: str = "", library: str = "bbs-replay") -> None:
+        self._write(MAGIC)
+        self._emit(Header(profile=profile, library=library))
+
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(schema)
+        schema.write(self._rb)
+        self._buf += _end(self._rb)
+        return schema.id
+
+    def add_channel(
+        self,
+        topic: str,
+        message_encoding: str,
+        schema_id: int,
+        metadata: dict[str, str] | None = None,
+    ) -> int:
+        channel = Channel(
+            id=len(self._channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=metadata or {},
+        )
+        self._channels.append(channel)
+        channel.write(self._rb)
+        self._buf += _end(self._rb)
+        return channel.id
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record goes between chunks: the open chunk is closed first."""
+        self.close_chunk()
+        record = Metadata(name=name, metadata=data)
+        offset = self._emit(record)
+        self._metadata_indexes.append(
+            MetadataIndex(offset=offset, length=self._pos - offset, name=name)
+        )
+
+    # -- messages
+    def add_record(self, channel_id: int, log_time: int, record: bytes) -> None:
+        """Append a complete, packed Message record (``MESSAGE_HEADER`` + data)."""
+        buf = self._buf
+        idx = self._index[channel_id]
+        idx.append(log_time)
+        idx.append(len(buf))
+        buf += record
+        self._n_in_chunk += 1
+        if self._n_in_chunk == 1:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if len(buf) >= self.chunk_size or (
+            time.monotonic() - self._last_flush >= self.flush_interval_s
+        ):
+            self.close_chunk()
+
+    def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
+        header = MESSAGE_HEADER.pack(
+            Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time, publish_time
+        )
+        self.add_record(channel_id, log_time, header + data)
+
+    def close_chunk(self) -> None:
+        """Close the open chunk (if it holds a message), write it with its message indexes,
+        and flush the stream."""
+        self._last_flush = time.monotonic()
+        if self._n_in_chunk == 0:
+            self._stream.flush()
+            return
+        data = bytes(self._buf)
+        compressed = self._compress(data) if self._compress is not None else data
+        chunk = Chunk(
+            message_start_time=self._chunk_start,
+            message_end_time=self._chunk_end,
+            uncompressed_size=len(data),
+            uncompressed_crc=zlib.crc32(data),
+            compression="" if self._compression == "none" else self._compression,
+            data=compressed,
+        )
+        chunk_offset = self._emit(chunk)
+        chunk_length = self._pos - chunk_offset
+        index_start = self._pos
+        offsets: dict[int, int] = {}
+        parts = []
+        pos = index_start
+        for channel_id, flat in self._index.items():
+            n = len(flat) // 2
+            body = struct.pack(f"<HI{2 * n}Q", channel_id, 16 * n, *flat)
+            rec = struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body
+            offsets[channel_id] = pos
+            pos += len(rec)
+            parts.append(rec)
+            self._counts[channel_id] += n
+        self._write(b"".join(parts))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=self._chunk_start,
+                message_end_time=self._chunk_end,
+                chunk_start_offset=chunk_offset,
+                chunk_length=chunk_length,
+                message_index_offsets=offsets,
+                message_index_length=pos - index_start,
+                compression=chunk.compression,
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
+        self.message_count += self._n_in_chunk
+        if self._t_min is None or self._chunk_start < self._t_min:
+            self._t_min = self._chunk_start
+        self._t_max = max(self._t_max, self._chunk_end)
+        self._buf = bytearray()
+        self._index = defaultdict(list)
+        self._n_in_chunk = 0
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """Close the last chunk and write the data end, the summary and the footer."""
+        if self.finished:
+            return
+        self.close_chunk()
+        # Schemas/channels registered after the last message stay in the buffer: they are
+        # written in the summary only.
+        self._buf = bytearray()
+        self._emit(DataEnd(data_section_crc=0))
+        summary_start = self._pos
+        rb = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+
+        def group(opcode: int, records: list[Any]) -> None:
+            if not records:
+                return
+            start = rb.count
+            for r in records:
+                r.write(rb)
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + start,
+                    group_length=rb.count - start,
+                )
+            )
+
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        stats = Statistics(
+            message_count=self.message_count,
+            schema_count=len(self._schemas),
+            channel_count=len(self._channels),
+            attachment_count=0,
+            metadata_count=len(self._metadata_indexes),
+            chunk_count=len(self._chunk_indexes),
+            message_start_time=self._t_min or 0,
+            message_end_time=self._t_max,
+            channel_message_counts=dict(self._counts),
+        )
+        group(Opcode.STATISTICS, [stats])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + rb.count
+        for o in offsets:
+            o.write(rb)
+        summary = _end(rb)
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(
+            struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc
+        )
+        self._write(summary)
+        self._emit(
+            Footer(
+                summary_start=summary_start,
+                summary_offset_start=summary_offset_start,
+                summary_crc=crc,
+            )
+        )
+        self._write(MAGIC)
+        self._stream.flush()
+        self.finished = True

@@ -1,0 +1,560 @@
+"""``load(path) -> RunLog``: a bbs MCAP log in columns (design §3).
+
+Votes and outputs take the bulk path: chunks are decompressed in batches, the messages of
+each vote/output channel are located through the message indexes (or, without them, by
+walking the chunk records), and their protobuf payloads are decoded all at once with numpy
+(:mod:`recorders.wire`), using the field numbers and types of the schema embedded in *the
+file*, so logs from other producers (other field order or types, omitted defaults, other chunk
+sizes and compression) take the same path. A message the vectorized decoder cannot decode
+exactly, or whose self-described names disagree with its topic, is decoded by
+``mcap_protobuf``'s generic decoder instead. Sensors, events and world state (a small share
+of a log) use the generic decoder.
+
+A truncated file (the writer died: no summary, no footer) is walked record by record; every
+complete chunk is read, ``recovered`` is set and ``recovery_note`` says how much was read.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+from google.protobuf.descriptor_pb2 import FileDescriptorSet
+from google.protobuf.descriptor_pool import DescriptorPool
+from mcap_protobuf.decoder import DecoderFactory
+
+from bbs_replay.errors import LogError
+
+from . import wire
+from .mcapscan import Batch, Scan, scan
+from .runlog import (
+    EVENT_SCHEMA,
+    FORMAT_VERSION,
+    OUTPUT_SCHEMA,
+    VOTE_SCHEMA,
+    RunConfig,
+    RunLog,
+)
+
+VOTE_PREFIX = "/bbs/votes/"
+OUTPUT_PREFIX = "/bbs/effectors/"
+SENSOR_PREFIX = "/bbs/sensors/"
+EVENTS_TOPIC = "/bbs/events"
+WORLD_STATE_TOPIC = "/world/state"
+
+_VOTE_FIELDS = ["value", "priority", "lifetime_ns", "seq", "behavior", "effector", "cast_ns",
+                "arrival_ns"]  # fmt: skip
+_OUTPUT_FIELDS = ["value", "mode", "n_live", "winner", "clamped", "effector", "t_ns"]
+MODE_NAMES = {0: "MODE_UNSPECIFIED", 1: "FUSED", 2: "OVERRIDE", 3: "FALLBACK", 4: "IDLE"}
+_BOAT_FIELDS = ("x", "y", "heading", "speed", "yaw_rate")
+
+
+def load(path: str | Path, *, bulk: bool = True) -> RunLog:
+    """Read a bbs log. ``bulk=False`` decodes every message with the generic decoder (slow;
+    for checking the bulk path)."""
+    s = scan(path)
+    try:
+        config = _config(s)
+        return _Loader(s, config, bulk).run()
+    finally:
+        s.close()
+
+
+def read_config(path: str | Path) -> tuple[RunConfig, Scan]:
+    """The run configuration and the scan (caller closes it); LogError if not a bbs log."""
+    s = scan(path)
+    try:
+        return _config(s), s
+    except LogError:
+        s.close()
+        raise
+
+
+def _config(s: Scan) -> RunConfig:
+    md = s.metadata.get("bbs.run")
+    if md is None:
+        raise LogError(f"{s.path}: an MCAP file but not a bbs log (no bbs.run metadata)")
+    version = md.get("format_version", "")
+    try:
+        newer = int(version) > int(FORMAT_VERSION)
+    except ValueError:
+        raise LogError(f"{s.path}: bbs.run format_version {version!r} is not a number") from None
+    if newer:
+        raise LogError(
+            f"{s.path}: log format version {version} is newer than this bbs-replay reads "
+            f"({FORMAT_VERSION}); upgrade bbs-replay"
+        )
+    return RunConfig.from_metadata(md, source=s.path)
+
+
+def recovery_note(s: Scan, messages: int) -> str:
+    where = (
+        f"the file ends mid-{s.cut_in} at byte {s.cut_at}"
+        if s.cut_in
+        else f"the file ends at byte {s.cut_at} with no summary or footer"
+    )
+    return f"recovered {len(s.chunks)} of ? chunks, {messages} messages; {where}"
+
+
+@dataclass
+class _Hdr:
+    """The record headers of one batch's messages of some channels, in file order."""
+
+    off: np.ndarray
+    cid: np.ndarray
+    log: np.ndarray
+    pub: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    views: wire.Views
+
+
+class _Loader:
+    def __init__(self, s: Scan, config: RunConfig, bulk: bool) -> None:
+        self.s, self.config, self.bulk = s, config, bulk
+        self.factory = DecoderFactory()
+        self._decoders: dict[int, Callable[[bytes], Any] | None] = {}
+        self._pools: dict[int, Any] = {}
+        self.vote_ch: dict[int, tuple[str, str]] = {}
+        self.out_ch: dict[int, str] = {}
+        self.other_ch: dict[int, str] = {}
+        for cid, ch in s.channels.items():
+            t = ch.topic
+            if t.startswith(VOTE_PREFIX) and t.count("/") == 4:
+                eff, beh = t[len(VOTE_PREFIX) :].split("/")
+                self.vote_ch[cid] = (eff, beh)
+            elif t.startswith(OUTPUT_PREFIX) and t.count("/") == 3:
+                self.out_ch[cid] = t[len(OUTPUT_PREFIX) :]
+            elif t.startswith(SENSOR_PREFIX) or t in (EVENTS_TOPIC, WORLD_STATE_TOPIC):
+                self.other_ch[cid] = t
+        behaviors = {b for _, b in self.vote_ch.values()} | set(config.behavior_names())
+        self.winner_names = sorted(behaviors)
+        self.votes: list[dict[str, Any]] = []
+        self.outputs: list[dict[str, Any]] = []
+        self.others: dict[int, list[tuple[int, bytes]]] = {c: [] for c in self.other_ch}
+        self.messages = 0
+        self.names = {
+            k: _Names() for k in ("effector", "behavior", "out_effector", "winner", "mode")
+        }
+
+    # -- schemas and decoders
+    def decoder(self, cid: int) -> Callable[[bytes], Any]:
+        if cid not in self._decoders:
+            ch = self.s.channels[cid]
+            schema = self.s.schemas.get(ch.schema_id)
+            try:
+                dec = self.factory.decoder_for(ch.message_encoding, schema)
+            except Exception as err:
+                raise LogError(f"{self.s.path}: schema of {ch.topic} is unreadable: {err}") from err
+            self._decoders[cid] = dec
+        dec = self._decoders[cid]
+        if dec is None:
+            ch = self.s.channels[cid]
+            raise LogError(
+                f"{self.s.path}: topic {ch.topic} is not protobuf with a schema "
+                f"(encoding {ch.message_encoding!r}); a bbs log needs protobuf"
+            )
+        return dec
+
+    def descriptor(self, cid: int) -> Any:
+        ch = self.s.channels[cid]
+        schema = self.s.schemas.get(ch.schema_id)
+        if schema is None or schema.encoding != "protobuf" or ch.message_encoding != "protobuf":
+            return None
+        if schema.id not in self._pools:
+            try:
+                fds = FileDescriptorSet.FromString(schema.data)
+                pool = DescriptorPool()
+                pending = {fd.name: fd for fd in fds.file}
+
+                def add(name: str) -> None:
+                    fd = pending.pop(name, None)
+                    if fd is None:
+                        return
+                    for dep in fd.dependency:
+                        add(dep)
+                    pool.Add(fd)
+
+                while pending:
+                    add(next(iter(pending)))
+                self._pools[schema.id] = pool.FindMessageTypeByName(schema.name)
+            except Exception:
+                self._pools[schema.id] = None
+        return self._pools[schema.id]
+
+    # -- the pass over the file
+    def run(self) -> RunLog:
+        s = self.s
+        wanted = set(self.vote_ch) | set(self.out_ch) | set(self.other_ch)
+        count_all = not s.whole
+        from .mcapscan import iter_batches
+
+        for batch in iter_batches(s, None if count_all else wanted):
+            if count_all:
+                self.messages += sum(len(o) for o in batch.offsets.values())
+            self._votes(batch)
+            self._outputs(batch)
+            for cid in self.other_ch:
+                offs = batch.offsets.get(cid)
+                if offs is None:
+                    continue
+                raw = batch.raw
+                for off in offs.tolist():
+                    (ln,) = np.frombuffer(raw, dtype="<u8", count=1, offset=off + 1)
+                    t = int(np.frombuffer(raw, dtype="<u8", count=1, offset=off + 15)[0])
+                    self.others[cid].append((t, raw[off + 31 : off + 9 + int(ln)]))
+        return self._result()
+
+    def _headers(self, batch: Batch, chans: Mapping[int, Any]) -> _Hdr | None:
+        offs, cids = [], []
+        for c in chans:
+            o = batch.offsets.get(c)
+            if o is not None and o.size:
+                offs.append(o)
+                cids.append(np.full(o.size, c, dtype=np.int64))
+        if not offs:
+            return None
+        off: np.ndarray = np.concatenate(offs)
+        cid: np.ndarray = np.concatenate(cids)
+        order = np.argsort(off, kind="stable")
+        off, cid = off[order], cid[order]
+        v = wire.Views.of(batch.buf)
+        n = len(batch.raw) - 16
+        opcode = v.u8[np.minimum(off, v.n - 1)]
+        length = v.u64[np.minimum(off + 1, v.n - 8)].astype(np.int64)
+        chan = v.u64[np.minimum(off + 9, v.n - 8)] & np.uint64(0xFFFF)
+        end = off + 9 + length
+        if (
+            (opcode != 5).any()
+            or (chan.astype(np.int64) != cid).any()
+            or (end > n).any()
+            or (length < 22).any()
+        ):
+            raise LogError(f"{self.s.path}: corrupt MCAP: a message index points at no message")
+        return _Hdr(
+            off=off,
+            cid=cid,
+            log=v.u64[off + 15].view(np.int64),
+            pub=v.u64[off + 23].view(np.int64),
+            start=off + 31,
+            end=end,
+            views=v,
+        )
+
+    def _decode(
+        self, batch: Batch, h: _Hdr, names: list[str]
+    ) -> tuple[dict[str, wire.Column], np.ndarray, dict[int, Any]]:
+        """Vectorized decode, per schema, of all rows; rows of channels whose schema the
+        bulk path cannot take are marked bad."""
+        v: wire.Views = h.views
+        n = h.off.size
+        cols: dict[str, wire.Column] = {}
+        bad = np.ones(n, dtype=bool)
+        descs: dict[int, Any] = {}
+        by_schema: dict[int, list[int]] = {}
+        for c in np.unique(h.cid).tolist():
+            by_schema.setdefault(self.s.channels[c].schema_id, []).append(c)
+        for _sid, cids in by_schema.items():
+            desc = self.descriptor(cids[0])
+            for c in cids:
+                descs[c] = desc
+            kinds = wire.field_kinds(desc, names) if (desc is not None and self.bulk) else None
+            if kinds is None:
+                continue
+            rows = np.flatnonzero(np.isin(h.cid, cids))
+            part, pbad = wire.decode_flat(v, h.start[rows], h.end[rows], kinds)
+            for name in names:
+                col = cols.get(name)
+                if col is None:
+                    col = cols[name] = _empty_column(n, part.get(name))
+                got = part.get(name)
+                if got is None:
+                    continue
+                if col.values.dtype != got.values.dtype:
+                    col.values = col.values.astype(np.float64)
+                col.values[rows] = got.values
+                col.present[rows] = got.present
+                if got.length is not None:
+                    if col.length is None:
+                        col.length = np.zeros(n, dtype=np.int64)
+                    col.length[rows] = got.length
+            bad[rows] = pbad
+        for name in names:
+            if name not in cols:
+                cols[name] = _empty_column(n, None)
+        return cols, bad, descs
+
+    def _name_ok(
+        self, v: wire.Views, col: wire.Column, cid: np.ndarray, expected: Mapping[int, str]
+    ) -> np.ndarray:
+        """Rows whose string field is absent/empty or equals the topic's name."""
+        assert col.length is not None
+        ok = ~col.present | (col.length == 0)
+        for c, name in expected.items():
+            rows = np.flatnonzero((cid == c) & ~ok)
+            if rows.size:
+                eq = wire.bytes_equal(v, col.values[rows], col.length[rows], name.encode())
+                ok[rows[eq]] = True
+        return np.asarray(ok)
+
+    def _votes(self, batch: Batch) -> None:
+        h = self._headers(batch, self.vote_ch)
+        if h is None:
+            return
+        v, cid = h.views, h.cid
+        cols, bad, _ = self._decode(batch, h, _VOTE_FIELDS)
+        bad |= ~self._name_ok(
+            v, cols["behavior"], cid, {c: b for c, (_, b) in self.vote_ch.items()}
+        )
+        bad |= ~self._name_ok(
+            v, cols["effector"], cid, {c: e for c, (e, _) in self.vote_ch.items()}
+        )
+        lut_e = {c: self.names["effector"].code(e) for c, (e, _) in self.vote_ch.items()}
+        lut_b = {c: self.names["behavior"].code(b) for c, (_, b) in self.vote_ch.items()}
+        value = cols["value"].values.astype(np.float64)
+        prio = cols["priority"].values.astype(np.float64)
+        life = cols["lifetime_ns"].values.astype(np.int64)
+        seq = cols["seq"].values.astype(np.int64)
+        arr = cols["arrival_ns"].values.astype(np.int64)
+        cast = cols["cast_ns"].values.astype(np.int64)
+        arr = np.where(arr != 0, arr, h.log)
+        cast = np.where(cast != 0, cast, h.pub)
+        eff_names = _lut(cid, lut_e)
+        beh_names = _lut(cid, lut_b)
+        for i in np.flatnonzero(bad).tolist():
+            c = int(cid[i])
+            msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
+            value[i], prio[i] = msg.value, msg.priority
+            life[i], seq[i] = msg.lifetime_ns, msg.seq
+            arr[i] = msg.arrival_ns or h.log[i]
+            cast[i] = msg.cast_ns or h.pub[i]
+            if msg.effector:
+                eff_names[i] = self.names["effector"].code(msg.effector)
+            if msg.behavior:
+                beh_names[i] = self.names["behavior"].code(msg.behavior)
+        self.votes.append({
+            "effector": eff_names, "behavior": beh_names, "arrival_ns": arr, "cast_ns": cast,
+            "value": value, "priority": prio, "lifetime_ns": life, "seq": seq,
+        })  # fmt: skip
+
+    def _outputs(self, batch: Batch) -> None:
+        h = self._headers(batch, self.out_ch)
+        if h is None:
+            return
+        v, cid = h.views, h.cid
+        cols, bad, _ = self._decode(batch, h, _OUTPUT_FIELDS)
+        bad |= ~self._name_ok(v, cols["effector"], cid, self.out_ch)
+        n = cid.size
+        value = cols["value"].values.astype(np.float64)
+        mode = cols["mode"].values.astype(np.int64)
+        n_live = cols["n_live"].values.astype(np.int64)
+        clamped = cols["clamped"].values.astype(bool)
+        t = cols["t_ns"].values.astype(np.int64)
+        t = np.where(t != 0, t, h.log)
+        en = self.names["out_effector"]
+        eff_names = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
+        wn = self.names["winner"]
+        winner = np.full(n, wn.code(None), dtype=np.int64)
+        wc = cols["winner"]
+        assert wc.length is not None
+        has = wc.present & (wc.length > 0)
+        rows = np.flatnonzero(has & ~bad)
+        matched = np.zeros(rows.size, dtype=bool)
+        for name in self.winner_names:
+            eq = wire.bytes_equal(v, wc.values[rows], wc.length[rows], name.encode()) & ~matched
+            winner[rows[eq]] = wn.code(name)
+            matched |= eq
+        bad[rows[~matched]] = True
+        for i in np.flatnonzero(bad).tolist():
+            c = int(cid[i])
+            msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
+            value[i], mode[i], n_live[i], clamped[i] = msg.value, msg.mode, msg.n_live, msg.clamped
+            t[i] = msg.t_ns or h.log[i]
+            if msg.effector:
+                eff_names[i] = en.code(msg.effector)
+            winner[i] = wn.code(msg.winner or None)
+        mn = self.names["mode"]
+        lut = np.array([mn.code(MODE_NAMES.get(k, f"MODE_{k}")) for k in range(5)])
+        if (mode < 0).any() or (mode > 4).any():
+            modes = np.array([mn.code(MODE_NAMES.get(k, f"MODE_{k}")) for k in mode.tolist()])
+        else:
+            modes = lut[mode]
+        self.outputs.append({
+            "effector": eff_names, "t_ns": t, "value": value, "mode": modes,
+            "n_live": n_live, "winner": winner, "clamped": clamped,
+        })  # fmt: skip
+
+    # -- frames
+    def _result(self) -> RunLog:
+        s = self.s
+        nm = self.names
+        votes = _frame(
+            self.votes, VOTE_SCHEMA, {"effector": nm["effector"], "behavior": nm["behavior"]}
+        )
+        if not _sorted2(votes, "arrival_ns", "seq"):
+            votes = votes.sort(["arrival_ns", "seq"], maintain_order=True)
+        outputs = _frame(
+            self.outputs,
+            OUTPUT_SCHEMA,
+            {"effector": nm["out_effector"], "winner": nm["winner"], "mode": nm["mode"]},
+        )
+        if outputs.height and not bool((np.diff(outputs["t_ns"].to_numpy()) >= 0).all()):
+            outputs = outputs.sort("t_ns", maintain_order=True)
+        events_rows: dict[str, list[Any]] = {k: [] for k in EVENT_SCHEMA}
+        readings: dict[str, pl.DataFrame] = {}
+        boat_rows: list[dict[str, Any]] = []
+        sensor_fields = {
+            str(c["name"]): dict(c.get("fields", {})) for c in self.config.components("sensor")
+        }
+        for cid, topic in self.other_ch.items():
+            rows = self.others[cid]
+            if not rows:
+                continue
+            dec = self.decoder(cid)
+            if topic == EVENTS_TOPIC:
+                for t, data in rows:
+                    m = dec(data)
+                    events_rows["t_ns"].append(m.t_ns or t)
+                    events_rows["kind"].append(m.kind)
+                    events_rows["component"].append(m.component)
+                    events_rows["detail"].append(m.detail)
+            elif topic == WORLD_STATE_TOPIC:
+                for t, data in rows:
+                    m = dec(data)
+                    boat_rows.append(
+                        {"t_ns": m.t_ns or t, **{k: getattr(m, k) for k in _BOAT_FIELDS}}
+                    )
+            else:
+                name = topic[len(SENSOR_PREFIX) :]
+                readings[name] = _readings_frame(rows, dec, sensor_fields.get(name))
+        events = pl.DataFrame(events_rows, schema=EVENT_SCHEMA).sort("t_ns", maintain_order=True)
+        summary = s.metadata.get("bbs.summary", {})
+        mission: dict[str, Any] | None = None
+        if summary.get("mission"):
+            try:
+                mission = json.loads(summary["mission"]) or None
+            except json.JSONDecodeError:
+                mission = None
+        geometry = None
+        if "bbs.world" in s.metadata:
+            try:
+                geometry = json.loads(s.metadata["bbs.world"].get("geometry", "null"))
+            except json.JSONDecodeError:
+                geometry = None
+        boat = None
+        if boat_rows:
+            boat = pl.DataFrame(
+                boat_rows,
+                schema={"t_ns": pl.Int64, **dict.fromkeys(_BOAT_FIELDS, pl.Float64)},
+            )
+        recovered = not s.whole
+        return RunLog(
+            config=self.config,
+            votes=votes,
+            outputs=outputs,
+            events=events,
+            readings=readings,
+            geometry=geometry,
+            boat=boat,
+            mission=mission,
+            recovered=recovered,
+            recovery_note=recovery_note(s, self.messages) if recovered else "",
+            path=s.path,
+        )
+
+
+def _empty_column(n: int, like: wire.Column | None) -> wire.Column:
+    dtype = like.values.dtype if like is not None else np.float64
+    return wire.Column(
+        np.zeros(n, dtype=dtype),
+        np.zeros(n, dtype=bool),
+        np.zeros(n, dtype=np.int64) if like is None or like.length is not None else None,
+    )
+
+
+class _Names:
+    """Strings as integer codes into a list: string columns are built once, at the end."""
+
+    def __init__(self) -> None:
+        self.values: list[str | None] = []
+        self._codes: dict[str | None, int] = {}
+
+    def code(self, name: str | None) -> int:
+        c = self._codes.get(name)
+        if c is None:
+            c = self._codes[name] = len(self.values)
+            self.values.append(name)
+        return c
+
+
+def _lut(cid: np.ndarray, codes: Mapping[int, int]) -> np.ndarray:
+    """Per-row codes from per-channel codes."""
+    top = int(cid.max()) + 1 if cid.size else 1
+    table = np.zeros(top, dtype=np.int64)
+    for c, code in codes.items():
+        if c < top:
+            table[c] = code
+    return np.asarray(table[cid])
+
+
+def _frame(
+    parts: list[dict[str, Any]], schema: dict[str, Any], names: Mapping[str, _Names]
+) -> pl.DataFrame:
+    if not parts:
+        return pl.DataFrame(schema=schema)
+    cols: dict[str, pl.Series] = {}
+    for name, dtype in schema.items():
+        arrays = [p[name] for p in parts]
+        arr = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
+        if name in names:
+            lookup = pl.Series(name, names[name].values, dtype=dtype)
+            cols[name] = lookup.gather(pl.Series(arr, dtype=pl.UInt32)).alias(name)
+        else:
+            cols[name] = pl.Series(name, arr, dtype=dtype)
+    return pl.DataFrame(cols)
+
+
+def _sorted2(df: pl.DataFrame, a: str, b: str) -> bool:
+    if df.height < 2:
+        return True
+    x, y = df[a].to_numpy(), df[b].to_numpy()
+    dx = np.diff(x)
+    return bool(((dx > 0) | ((dx == 0) & (np.diff(y) > 0))).all())
+
+
+_PL_TYPES: dict[str, Any] = {
+    "double": pl.Float64,
+    "int64": pl.Int64,
+    "bool": pl.Boolean,
+    "string": pl.Utf8,
+    "repeated double": pl.List(pl.Float64),
+    "repeated int64": pl.List(pl.Int64),
+    "repeated string": pl.List(pl.Utf8),
+}
+
+
+def _readings_frame(
+    rows: list[tuple[int, bytes]], dec: Callable[[bytes], Any], fields: Mapping[str, str] | None
+) -> pl.DataFrame:
+    """Columns ``t_ns`` then the fields in the sensor schema's order (declaration order),
+    typed from the declared field types."""
+    msgs = [dec(d) for _, d in rows]
+    names = [f.name for f in msgs[0].DESCRIPTOR.fields]
+    data: dict[str, list[Any]] = {"t_ns": [t for t, _ in rows]}
+    for n in names:
+        data[n] = [_py(getattr(m, n)) for m in msgs]
+    if fields is None:
+        return pl.DataFrame(data)
+    types = {n: _PL_TYPES[fields[n]] for n in names if fields.get(n) in _PL_TYPES}
+    return pl.DataFrame(data, schema_overrides={"t_ns": pl.Int64, **types})
+
+
+def _py(v: Any) -> Any:
+    if hasattr(v, "__len__") and not isinstance(v, str | bytes):
+        return list(v)
+    return v
