@@ -6,7 +6,7 @@ the runtime knows nothing of it. See ``docs/simulation.md``.
 
     from bbs_replay.sim import load_scenario, simulate
     summary = simulate(load_scenario("default"), seed=3)
-    summary.mission   # {"buoys_passed": 8, "collisions": 0, "docked": True, ...}
+    summary.mission   # {"buoys_passed": 7, "collisions": 0, "docked": True, ...}
 """
 
 from __future__ import annotations
