@@ -164,11 +164,12 @@ class RunLog:
     events: pl.DataFrame
     readings: dict[str, pl.DataFrame] = field(default_factory=dict)
     geometry: dict[str, Any] | None = None
-    boat: pl.DataFrame | None = None  # t_ns, x, y, heading, speed, yaw_rate
+    boat: pl.DataFrame | None = None  # t_ns, x, y, heading, speed, yaw_rate[, buoys_passed]
     mission: dict[str, Any] | None = None
     recovered: bool = False
     recovery_note: str = ""
     path: str | None = None
+    movers: pl.DataFrame | None = None  # t_ns, name, x, y, radius: moving obstacles
 
     @property
     def start_ns(self) -> int:
@@ -197,8 +198,9 @@ def events_frame(rows: Mapping[str, list[Any]]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=EVENT_SCHEMA).sort("t_ns", maintain_order=True)
 
 
-def from_memory(sink: MemorySink) -> RunLog:
-    """Columns from an in-memory sink: the same shape the MCAP reader returns."""
+def from_memory(sink: MemorySink, geometry: dict[str, Any] | None = None) -> RunLog:
+    """Columns from an in-memory sink: the same shape the MCAP reader returns.
+    ``geometry`` is the world's static ground truth (``world.geometry()``), if any."""
     if sink.run is None:
         raise LogError("the memory sink saw no run")
     v = sink.votes
@@ -237,9 +239,18 @@ def from_memory(sink: MemorySink) -> RunLog:
         for name, rs in by_sensor.items()
     }
     boat_rows = [
-        {"t_ns": t, **{k: snap["boat"][k] for k in ("x", "y", "heading", "speed", "yaw_rate")}}
+        {
+            "t_ns": t,
+            **{k: snap["boat"][k] for k in ("x", "y", "heading", "speed", "yaw_rate")},
+            **({"buoys_passed": snap["buoys_passed"]} if "buoys_passed" in snap else {}),
+        }
         for t, snap in sink.worlds
         if "boat" in snap
+    ]
+    mover_rows = [
+        {"t_ns": t, "name": m["name"], "x": m["x"], "y": m["y"], "radius": m["radius"]}
+        for t, snap in sink.worlds
+        for m in snap.get("movers", ())
     ]
     summary = sink.summary
     return RunLog(
@@ -248,6 +259,8 @@ def from_memory(sink: MemorySink) -> RunLog:
         outputs=outputs,
         events=events,
         readings=readings,
+        geometry=geometry,
         boat=pl.DataFrame(boat_rows) if boat_rows else None,
+        movers=pl.DataFrame(mover_rows) if mover_rows else None,
         mission=dict(summary.mission) if summary is not None and summary.mission else None,
     )
