@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from bbs_replay import MemorySink, Mode
+from bbs_replay import MemorySink, Mode, available
 from bbs_replay.sim import build, load_scenario, simulate
 
 SEEDS = range(10)
@@ -121,3 +121,10 @@ def test_duration_override_and_progress() -> None:
     assert summary.end_ns == 10_000_000_000
     assert not summary.mission["docked"] and summary.mission["buoys_passed"] == 0
     assert seen and all(isinstance(t, int) for t in seen)
+
+
+@pytest.mark.parametrize("policy", [p.name for p in available()])
+def test_every_registered_policy_runs_the_default_scenario_cleanly(policy: str) -> None:
+    summary = simulate(load_scenario("default"), seed=0, policy=policy)
+    assert summary.refused == {} and summary.faults == {}
+    assert summary.mission["buoys_total"] == 7 and not summary.interrupted
