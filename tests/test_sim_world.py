@@ -315,3 +315,12 @@ def test_keep_in_canal_pushes_away_from_the_bank() -> None:
     lower = reading("position", x=50.0, y=2.5, heading=-0.3, speed=2.0)
     (vote3,) = b.step(0, {"position": lower}) or []
     assert vote3.priority > vote.priority
+
+
+def test_time_to_finish_counts_from_the_first_step_under_a_wall_clock() -> None:
+    w = world_of()
+    t0 = 1_700_000_000_000_000_000  # epoch ns, as the runtime's wall clock gives
+    w.step(t0, DT)
+    w.boat.x, w.boat.y, w.boat.speed = 195.0, 15.0, 0.1
+    w.step(t0 + 3 * DT, DT)
+    assert w.metrics()["time_to_finish_s"] == pytest.approx(0.03)

@@ -129,6 +129,7 @@ class CanalWorld:
         self.boat.reset()
         self.movers = [Mover.of(o) for o in self.config.world.obstacles]
         self.t_ns: int | None = None
+        self.t0_ns = 0  # the first step's time: run start (epoch ns under a wall clock)
         self._dt_ns = 0
         self._a_speed = self._a_turn = 0.0
         self.next_buoy = 0
@@ -153,7 +154,7 @@ class CanalWorld:
 
     def step(self, t_ns: int, dt_ns: int) -> None:
         if self.t_ns is None:
-            self.t_ns = t_ns
+            self.t_ns = self.t0_ns = t_ns
             return
         dt_ns = t_ns - self.t_ns
         self.t_ns = t_ns
@@ -217,7 +218,9 @@ class CanalWorld:
             "min_clearance_m": round(self.min_clearance, 6),
             "docked": docked,
             "time_to_finish_s": (
-                round(self.docked_at_ns / NS_PER_S, 6) if self.docked_at_ns is not None else None
+                round((self.docked_at_ns - self.t0_ns) / NS_PER_S, 6)
+                if self.docked_at_ns is not None
+                else None
             ),
             "path_length_m": round(self.path_length, 6),
         }
