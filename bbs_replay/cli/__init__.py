@@ -39,7 +39,11 @@ def main() -> None:
 
 def _register() -> None:
     # Each command lives in its own module; importing it adds it to ``main``.
-    from . import cmd_policies, cmd_replay  # noqa: F401
+    from . import (  # noqa: F401
+        cmd_policies,
+        cmd_replay,
+        cmd_view,
+    )
 
 
 _register()

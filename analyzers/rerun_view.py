@@ -1,0 +1,409 @@
+"""A Rerun recording of a run, with a layout (blueprint), logged by columns.
+
+Entity paths (see ``docs/rerun.md``):
+
+- ``map/banks``, ``map/buoys``, ``map/rocks``, ``map/dock`` (static); ``map/boat`` (pose over
+  time), ``map/boat/heading`` (arrow), ``map/track`` (the whole path, static),
+  ``map/movers`` (moving craft over time), ``map/buoys_passed`` (passed buoys over time);
+- ``effectors/<e>/output`` (the live fused output), ``effectors/<e>/replay/<policy>`` (a
+  re-fused output), ``effectors/<e>/votes/<behavior>`` (each vote's value at its arrival),
+  ``effectors/<e>/priority/<behavior>``, ``effectors/<e>/mode`` (1 fused, 2 override,
+  3 fallback, 4 idle) and ``effectors/<e>/override`` (1 while an override holds);
+- ``behaviors/events`` (text log: on/off, faults, refused votes), ``behaviors/<b>/enabled``;
+- ``sensors/<s>/<field>`` for each numeric scalar field.
+
+Everything over time goes through ``send_columns`` (one call per entity), never a log call
+per point: a million points take about a second.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import polars as pl
+import rerun as rr
+import rerun.blueprint as rrb
+
+from bbs_replay.records import Mode
+from bbs_replay.replay import prepare, replay_log
+from recorders.runlog import RunLog
+
+TIMELINE = "time"
+_COLORS = {
+    "red": (230, 60, 50),
+    "green": (40, 170, 70),
+    "yellow": (240, 200, 40),
+    "blue": (50, 110, 230),
+    "orange": (245, 140, 30),
+    "white": (235, 235, 235),
+}
+_PALETTE = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+]
+_MODE_LEVEL = {"fault": "ERROR", "refused_vote": "WARN", "disabled": "WARN", "restarted": "WARN"}
+
+
+def _time(log: RunLog, t_ns: np.ndarray) -> rr.TimeColumn:
+    if log.config.clock == "wall":
+        return rr.TimeColumn(TIMELINE, timestamp=np.asarray(t_ns).astype("datetime64[ns]"))
+    return rr.TimeColumn(TIMELINE, duration=np.asarray(t_ns).astype("timedelta64[ns]"))
+
+
+def _set_time(rec: rr.RecordingStream, log: RunLog, t_ns: int) -> None:
+    if log.config.clock == "wall":
+        rec.set_time(TIMELINE, timestamp=np.datetime64(int(t_ns), "ns"))
+    else:
+        rec.set_time(TIMELINE, duration=np.timedelta64(int(t_ns), "ns"))
+
+
+def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
+    """The layout: the canal map beside one plot per effector (votes, live and replayed
+    output), the fusion modes, priorities, behavior events and sensors in tabs."""
+    effectors = log.config.effector_names()
+    plots: list[Any] = []
+    for e in effectors:
+        plots.append(
+            rrb.TimeSeriesView(
+                name=f"{e}: votes and fused output",
+                origin=f"/effectors/{e}",
+                contents=["$origin/output", "$origin/votes/**", "$origin/replay/**"],
+            )
+        )
+    tabs: list[Any] = [
+        rrb.TimeSeriesView(
+            name="fusion mode",
+            origin="/effectors",
+            contents=["$origin/*/mode", "$origin/*/override"],
+        ),
+        rrb.TimeSeriesView(
+            name="priorities", origin="/effectors", contents=["$origin/*/priority/**"]
+        ),
+        rrb.TimeSeriesView(
+            name="behaviors on/off", origin="/behaviors", contents=["$origin/*/enabled"]
+        ),
+        rrb.TextLogView(name="events", origin="/behaviors/events"),
+        rrb.TimeSeriesView(name="sensors", origin="/sensors"),
+    ]
+    left: Any = (
+        rrb.Spatial2DView(name="canal", origin="/map")
+        if log.geometry is not None or log.boat is not None
+        else rrb.TextLogView(name="events", origin="/behaviors/events")
+    )
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            left,
+            rrb.Vertical(*plots, rrb.Tabs(*tabs), row_shares=[2] * len(plots) + [2]),
+            column_shares=[2, 3],
+        ),
+        collapse_panels=False,
+    )
+
+
+def write_rrd(
+    log: RunLog,
+    path: str | Path,
+    *,
+    policies: Sequence[str] = (),
+    spawn: bool = False,
+    application_id: str = "bbs-replay",
+) -> list[str]:
+    """Write ``log`` as a Rerun recording at ``path`` (and open a viewer with ``spawn``).
+    ``policies`` adds each one's re-fused output beside the live one. Returns the entity
+    paths written."""
+    rec = rr.RecordingStream(application_id, recording_id=None, send_properties=True)
+    bp = blueprint(log, policies)
+    rec.save(str(path), default_blueprint=bp)
+    if spawn:
+        rec.spawn(default_blueprint=bp, connect=False)
+    paths: list[str] = []
+    _map(rec, log, paths)
+    _effectors(rec, log, policies, paths)
+    _behaviors(rec, log, paths)
+    _sensors(rec, log, paths)
+    rec.flush()
+    rec.disconnect()
+    return paths
+
+
+def _send(
+    rec: rr.RecordingStream, log: RunLog, entity: str, t: np.ndarray, cols: Any, paths: list[str]
+) -> None:
+    if len(t):
+        rec.send_columns(entity, indexes=[_time(log, t)], columns=cols)
+        paths.append(entity)
+
+
+def _map(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
+    g = log.geometry
+    if g is not None:
+        banks = [np.asarray(b, dtype=np.float64) for b in g.get("banks", [])]
+        if banks:
+            rec.log(
+                "map/banks", rr.LineStrips2D(banks, colors=[(120, 90, 60)], radii=0.3), static=True
+            )
+            paths.append("map/banks")
+        buoys = g.get("buoys", [])
+        if buoys:
+            rec.log(
+                "map/buoys",
+                rr.Points2D(
+                    [[b["x"], b["y"]] for b in buoys],
+                    radii=[b.get("radius", 0.5) for b in buoys],
+                    colors=[_COLORS.get(str(b.get("color")), (200, 200, 200)) for b in buoys],
+                    labels=[str(i + 1) for i in range(len(buoys))],
+                    show_labels=True,
+                ),
+                static=True,
+            )
+            paths.append("map/buoys")
+        rocks = [o for o in g.get("obstacles", []) if not o.get("moving")]
+        if rocks:
+            rec.log(
+                "map/rocks",
+                rr.Points2D(
+                    [[o["x"], o["y"]] for o in rocks],
+                    radii=[o["radius"] for o in rocks],
+                    colors=[(110, 110, 110)],
+                    labels=[o.get("name", "") for o in rocks],
+                ),
+                static=True,
+            )
+            paths.append("map/rocks")
+        dock = g.get("dock")
+        if dock:
+            r = float(dock.get("radius", 1.0))
+            rec.log(
+                "map/dock",
+                rr.Boxes2D(
+                    centers=[[dock["x"], dock["y"]]],
+                    half_sizes=[[r, r]],
+                    colors=[(90, 60, 200)],
+                    labels=["dock"],
+                ),
+                static=True,
+            )
+            paths.append("map/dock")
+    boat = log.boat
+    if boat is not None and boat.height:
+        t = boat["t_ns"].to_numpy()
+        xy = np.column_stack([boat["x"].to_numpy(), boat["y"].to_numpy()])
+        h = boat["heading"].to_numpy()
+        rec.log("map/track", rr.LineStrips2D([xy], colors=[(30, 144, 255)], radii=0.1), static=True)
+        paths.append("map/track")
+        _send(
+            rec,
+            log,
+            "map/boat",
+            t,
+            rr.Points2D.columns(
+                positions=xy,
+                radii=np.full(len(t), 0.8, np.float32),
+                colors=np.tile(np.array([[20, 20, 160, 255]], np.uint8), (len(t), 1)),
+            ),
+            paths,
+        )
+        vec = np.column_stack([np.cos(h), np.sin(h)]) * 3.0
+        _send(rec, log, "map/boat/heading", t, rr.Arrows2D.columns(origins=xy, vectors=vec), paths)
+        if "buoys_passed" in boat.columns and g is not None and g.get("buoys"):
+            _buoys_passed(rec, log, boat, g["buoys"], paths)
+    movers = log.movers
+    if movers is not None and movers.height:
+        per_t = movers.group_by("t_ns", maintain_order=True).len().sort("t_ns")
+        m = movers.sort("t_ns", maintain_order=True)
+        _send(
+            rec,
+            log,
+            "map/movers",
+            per_t["t_ns"].to_numpy(),
+            rr.Points2D.columns(
+                positions=np.column_stack([m["x"].to_numpy(), m["y"].to_numpy()]),
+                radii=m["radius"].to_numpy().astype(np.float32),
+                colors=np.tile(np.array([[200, 90, 20, 255]], np.uint8), (m.height, 1)),
+            ).partition(per_t["len"].to_numpy()),
+            paths,
+        )
+
+
+def _buoys_passed(
+    rec: rr.RecordingStream,
+    log: RunLog,
+    boat: pl.DataFrame,
+    buoys: list[dict[str, Any]],
+    paths: list[str],
+) -> None:
+    """The passed buoys, ringed in green, from the moment each is passed (a few events)."""
+    passed = boat["buoys_passed"].to_numpy()
+    t = boat["t_ns"].to_numpy()
+    change = np.flatnonzero(np.diff(passed, prepend=0) > 0)
+    for i in change.tolist():
+        k = int(passed[i])
+        _set_time(rec, log, int(t[i]))
+        rec.log(
+            "map/buoys_passed",
+            rr.Points2D(
+                [[b["x"], b["y"]] for b in buoys[:k]],
+                radii=[float(b.get("radius", 0.5)) * 1.8 for b in buoys[:k]],
+                colors=[(40, 220, 90, 120)],
+            ),
+        )
+    if change.size:
+        paths.append("map/buoys_passed")
+    rec.reset_time()
+
+
+def _effectors(
+    rec: rr.RecordingStream, log: RunLog, policies: Sequence[str], paths: list[str]
+) -> None:
+    outputs = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
+    votes = dict(log.votes.partition_by(["effector", "behavior"], as_dict=True).items())
+    replays: dict[str, dict[str, Any]] = {}
+    if policies:
+        prepared = prepare(log)
+        replays = {p: replay_log(log, p, prepared=prepared) for p in policies}
+    behaviors = sorted({b for (_, b) in votes})
+    color = {b: _PALETTE[i % len(_PALETTE)] for i, b in enumerate(behaviors)}
+    mode_code = {m.name: int(m) for m in Mode}
+    for e in log.config.effector_names():
+        base = f"effectors/{e}"
+        out = outputs.get(e)
+        if out is not None and out.height:
+            t = out["t_ns"].to_numpy()
+            rec.log(
+                f"{base}/output",
+                rr.SeriesLines(names="live output", colors=[(0, 0, 0)], widths=2.5),
+                static=True,
+            )
+            _send(
+                rec,
+                log,
+                f"{base}/output",
+                t,
+                rr.Scalars.columns(scalars=out["value"].to_numpy()),
+                paths,
+            )
+            modes = out["mode"].replace_strict(mode_code, default=0, return_dtype=pl.Int64)
+            codes = modes.to_numpy().astype(np.float64)
+            rec.log(f"{base}/mode", rr.SeriesLines(names=f"{e} mode"), static=True)
+            _send(rec, log, f"{base}/mode", t, rr.Scalars.columns(scalars=codes), paths)
+            rec.log(
+                f"{base}/override",
+                rr.SeriesLines(names=f"{e} override", colors=[(220, 30, 30)]),
+                static=True,
+            )
+            over = (codes == float(Mode.OVERRIDE)).astype(np.float64)
+            _send(rec, log, f"{base}/override", t, rr.Scalars.columns(scalars=over), paths)
+        for p, reps in replays.items():
+            rep = reps.get(e)
+            if rep is None or not len(rep.value):
+                continue
+            rec.log(
+                f"{base}/replay/{p}", rr.SeriesLines(names=f"replay: {p}", widths=1.5), static=True
+            )
+            _send(
+                rec,
+                log,
+                f"{base}/replay/{p}",
+                rep.t_ns,
+                rr.Scalars.columns(scalars=rep.value),
+                paths,
+            )
+        for b in behaviors:
+            df = votes.get((e, b))
+            if df is None or not df.height:
+                continue
+            t = df["arrival_ns"].to_numpy()
+            rec.log(
+                f"{base}/votes/{b}",
+                rr.SeriesPoints(names=b, colors=[color[b]], marker_sizes=2.0),
+                static=True,
+            )
+            _send(
+                rec,
+                log,
+                f"{base}/votes/{b}",
+                t,
+                rr.Scalars.columns(scalars=df["value"].to_numpy()),
+                paths,
+            )
+            rec.log(
+                f"{base}/priority/{b}",
+                rr.SeriesPoints(names=f"{e}/{b}", colors=[color[b]], marker_sizes=2.0),
+                static=True,
+            )
+            _send(
+                rec,
+                log,
+                f"{base}/priority/{b}",
+                t,
+                rr.Scalars.columns(scalars=df["priority"].to_numpy()),
+                paths,
+            )
+
+
+def _behaviors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
+    ev = log.events
+    if ev.height:
+        text = [
+            f"{c}: {k}" + (f" ({d})" if d else "")
+            for c, k, d in zip(ev["component"], ev["kind"], ev["detail"], strict=True)
+        ]
+        level = [_MODE_LEVEL.get(k, "INFO") for k in ev["kind"]]
+        _send(
+            rec,
+            log,
+            "behaviors/events",
+            ev["t_ns"].to_numpy(),
+            rr.TextLog.columns(text=text, level=level),
+            paths,
+        )
+    start = log.config.start_ns
+    for comp in log.config.components("behavior"):
+        b = str(comp["name"])
+        mine = ev.filter((pl.col("component") == b) & pl.col("kind").is_in(["enabled", "disabled"]))
+        t = np.concatenate([[start], mine["t_ns"].to_numpy()]).astype(np.int64)
+        on = np.concatenate(
+            [
+                [1.0 if comp.get("enabled", True) else 0.0],
+                (mine["kind"] == "enabled").to_numpy().astype(np.float64),
+            ]
+        )
+        if len(t) > 1 or on[0] == 0.0:
+            _send(rec, log, f"behaviors/{b}/enabled", t, rr.Scalars.columns(scalars=on), paths)
+
+
+def _sensors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
+    for s, df in sorted(log.readings.items()):
+        if not df.height or "t_ns" not in df.columns:
+            continue
+        t = df["t_ns"].to_numpy()
+        for col, dtype in df.schema.items():
+            if col == "t_ns" or not dtype.is_numeric():
+                continue
+            x = df[col].cast(pl.Float64).to_numpy()
+            if np.all(np.isnan(x)):
+                continue
+            _send(rec, log, f"sensors/{s}/{col}", t, rr.Scalars.columns(scalars=x), paths)
+
+
+def describe_layout() -> str:
+    """One paragraph for the command's output."""
+    return (
+        "left: the canal map (banks, buoys, rocks, dock, the boat's track and pose); "
+        "right: per effector the votes (points) and the fused output (line), then tabs "
+        "for fusion mode, priorities, behaviors on/off, events and sensors"
+    )
+
+
+__all__ = ["TIMELINE", "blueprint", "describe_layout", "write_rrd"]

@@ -1,0 +1,54 @@
+"""``bbs view``: a Rerun recording of a log, with a layout."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import click
+
+from ..errors import BBSError
+from . import main
+
+
+@main.command("view")
+@click.argument("log_path", metavar="LOG.mcap", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="The .rrd to write (default: LOG.rrd beside the log).",
+)
+@click.option(
+    "--policy",
+    "policies",
+    multiple=True,
+    metavar="P",
+    help="Overlay the output re-fused under P (repeatable).",
+)
+@click.option("--spawn", is_flag=True, help="Also open a Rerun viewer (needs a display).")
+def view_cmd(log_path: Path, output: Path | None, policies: tuple[str, ...], spawn: bool) -> None:
+    """Write LOG.mcap as a Rerun recording: the canal map, votes and fused outputs per
+    effector, fusion modes, behavior events and sensors."""
+    from analyzers.rerun_view import describe_layout, write_rrd
+    from recorders.reader import load
+
+    from ..fusion import get_policy
+
+    for p in policies:
+        get_policy(p)  # an unknown policy fails before any work
+    out = output if output is not None else log_path.with_suffix(".rrd")
+    if out.suffix != ".rrd":
+        raise BBSError(f"-o {out}: the file name must end in .rrd")
+    t0 = time.perf_counter()
+    log = load(log_path)
+    t_load = time.perf_counter() - t0
+    if log.recovered:
+        click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
+    t0 = time.perf_counter()
+    paths = write_rrd(log, out, policies=policies, spawn=spawn)
+    t_write = time.perf_counter() - t0
+    click.echo(f"wrote {out} ({len(paths)} entities; load {t_load:.2f} s, write {t_write:.2f} s)")
+    click.echo(f"layout: {describe_layout()}")
+    click.echo(f"open it with: rerun {out}")
