@@ -40,6 +40,7 @@ def main() -> None:
 def _register() -> None:
     # Each command lives in its own module; importing it adds it to ``main``.
     from . import (  # noqa: F401
+        cmd_demo,
         cmd_policies,
         cmd_replay,
         cmd_view,

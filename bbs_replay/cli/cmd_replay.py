@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -192,19 +193,24 @@ def render_text(path: str, live_policy: str, what_if: WhatIf, rows: list[dict[st
     lines = [f"replay of {path} (live policy: {live_policy})"]
     if not what_if.is_empty():
         lines.append("what-if: " + "; ".join(what_if.describe()))
+    lines += ["", replay_table(rows), ""]
+    lines += textwrap.wrap("note: " + OPEN_LOOP_NOTE + ".", 100)
+    return "\n".join(lines) + "\n"
+
+
+def replay_table(rows: list[dict[str, Any]]) -> str:
+    """The comparison rows as a text table (under 100 columns)."""
     table = []
     for r in rows:
         first = r["first_divergence_ns"]
         m = r["modes"]
         table.append([
-            r["effector"], r["policy"], str(r["ticks"]), f"{r['max_abs_diff']:.4g}",
-            f"{r['mean_abs_diff']:.4g}", f"{r['rms_diff']:.4g}",
+            r["effector"], r["policy"], str(r["ticks"]), f"{r['max_abs_diff']:.3f}",
+            f"{r['mean_abs_diff']:.3f}", f"{r['rms_diff']:.3f}",
             f"{100 * r['frac_changed']:.1f}%",
             "-" if first is None else f"{to_seconds(first):.2f}",
             f"{m['FUSED']}/{m['OVERRIDE']}/{m['FALLBACK']}/{m['IDLE']}",
         ])  # fmt: skip
     header = ["effector", "policy", "ticks", "max|d|", "mean|d|", "rms", "changed",
-              "first div s", "fus/ovr/fbk/idle"]  # fmt: skip
-    lines += ["", text_table(table, header), ""]
-    lines.append("note: " + OPEN_LOOP_NOTE + ".")
-    return "\n".join(lines) + "\n"
+              "diverges s", "modes F/O/B/I"]  # fmt: skip
+    return text_table(table, header)

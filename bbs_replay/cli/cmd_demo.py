@@ -1,0 +1,125 @@
+"""``bbs demo``: the whole product on the built-in scenario, in under a minute."""
+
+from __future__ import annotations
+
+import textwrap
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ..fusion import available
+from ..replay import OPEN_LOOP_NOTE, WhatIf
+from ..timeutil import to_seconds
+from . import main
+from .output import text_table
+
+OVERLAY = ("plain_mean", "priority_wta", "consume_once")
+
+
+def record_simulation(
+    out: Path, scenario: Any, *, seed: int | None = None, policy: str | None = None
+) -> Any:
+    """Run ``scenario`` and record it to ``out``; returns the run summary."""
+    from recorders.recorder import McapRecorder
+
+    from ..sim import build
+
+    setup = build(scenario, seed=seed, policy=policy)
+    with McapRecorder(out, geometry=setup.world.geometry()) as rec:
+        return setup.agent.run(setup.duration_ns, seed=setup.seed, sinks=[rec],
+                               world=setup.world, physics_period_ns=setup.physics_period_ns,
+                               scenario=scenario.text)  # fmt: skip
+
+
+def mission_row(name: str, m: dict[str, Any]) -> list[str]:
+    t = m.get("time_to_finish_s")
+    return [
+        name,
+        f"{m.get('buoys_passed', 0)}/{m.get('buoys_total', 0)}",
+        str(m.get("collisions", 0)),
+        "yes" if m.get("docked") else "no",
+        "-" if t is None else f"{t:.1f}",
+        f"{m.get('min_clearance_m', float('nan')):.2f}",
+        f"{m.get('path_length_m', float('nan')):.0f}",
+    ]
+
+
+MISSION_HEADER = ["policy", "buoys", "collisions", "docked", "finish s", "min clear m", "path m"]
+
+
+@main.command("demo")
+@click.option(
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("bbs-demo"),
+    show_default=True,
+    help="Where to write the files.",
+)
+@click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
+def demo_cmd(out_dir: Path, seed: int | None) -> None:
+    """Record the built-in boat scenario, replay it under every built-in policy, re-simulate
+    it under each, report who steered, and write the .mcap and a Rerun .rrd."""
+    from analyzers.rerun_view import write_rrd
+    from recorders.reader import load
+
+    from ..sim import load_scenario, simulate
+    from .cmd_replay import replay_table, run_replay
+
+    t_start = time.perf_counter()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    mcap_path, rrd_path = out_dir / "run.mcap", out_dir / "run.rrd"
+    scenario = load_scenario("default")
+    builtin = [p.name for p in available() if p.fuse.__module__.startswith("bbs_replay.")]
+    policies = [scenario.policy] + [p for p in builtin if p != scenario.policy]
+
+    click.secho("1. record", bold=True)
+    summary = record_simulation(mcap_path, scenario, seed=seed)
+    m = summary.mission
+    used_seed = scenario.seed if seed is None else seed
+    click.echo(
+        f"   scenario 'default', policy {scenario.policy}, seed {used_seed}: "
+        f"{to_seconds(summary.end_ns):.1f} s simulated, {summary.votes} votes, "
+        f"{summary.outputs} outputs"
+    )
+    click.echo(
+        f"   mission: {m.get('buoys_passed')}/{m.get('buoys_total')} buoys, "
+        f"{m.get('collisions')} collisions, docked: {'yes' if m.get('docked') else 'no'}"
+    )
+    click.echo(f"   -> {mcap_path}")
+
+    log = load(mcap_path)
+    click.secho(
+        f"\n2. replay the logged votes under {len(policies)} policies (open-loop)", bold=True
+    )
+    rows, _ = run_replay(log, policies, WhatIf(), None, "auto")
+    click.echo(replay_table(rows))
+    exact = all(r["max_abs_diff"] == 0.0 for r in rows if r["policy"] == log.config.policy)
+    click.echo(f"   the live policy replayed bit for bit: {'yes' if exact else 'NO'}")
+
+    click.secho("\n3. re-simulate under each policy (closed-loop: the boat follows it)", bold=True)
+    table = []
+    for p in policies:
+        res = simulate(scenario, seed=seed, policy=p)
+        table.append(mission_row(p, res.mission))
+    click.echo(text_table(table, MISSION_HEADER))
+
+    click.secho("\n4. pictures", bold=True)
+    paths = write_rrd(log, rrd_path, policies=OVERLAY)
+    click.echo(f"   {len(paths)} entities: the canal map, votes and outputs per effector, with")
+    click.echo(f"   the outputs re-fused under {', '.join(OVERLAY)} overlaid")
+    click.echo(f"   -> {rrd_path}")
+
+    click.echo("\n" + textwrap.fill(f"note: {OPEN_LOOP_NOTE}.", 100))
+    click.secho(f"\ndone in {time.perf_counter() - t_start:.1f} s. Next:", bold=True)
+    for cmd, what in [
+        (f"rerun {rrd_path}", "look at the run in the Rerun viewer"),
+        (f"bbs info {mcap_path}", "what the log holds"),
+        (f"bbs report {mcap_path} --policy consume_once", "influence, live vs another policy"),
+        (f"bbs replay {mcap_path} --policy weighted --drop wander --scale-lifetime 0.5",
+         "what-if changes"),
+        ("bbs record -o my.mcap --scenario harder --seed 3", "record another run"),
+    ]:  # fmt: skip
+        click.echo(f"  {what}:\n      {cmd}")
