@@ -107,11 +107,16 @@ class _Hdr:
 
     off: np.ndarray
     cid: np.ndarray
-    log: np.ndarray
-    pub: np.ndarray
     start: np.ndarray
     end: np.ndarray
     views: wire.Views
+
+    def log(self, rows: np.ndarray) -> np.ndarray:
+        """The records' log times, for ``rows``."""
+        return np.asarray(self.views.u64[self.off[rows] + 15].view(np.int64))
+
+    def pub(self, rows: np.ndarray) -> np.ndarray:
+        return np.asarray(self.views.u64[self.off[rows] + 23].view(np.int64))
 
 
 class _Loader:
@@ -225,69 +230,114 @@ class _Loader:
         off, cid = off[order], cid[order]
         v = wire.Views.of(batch.buf)
         n = len(batch.raw) - 16
-        opcode = v.u8[np.minimum(off, v.n - 1)]
-        length = v.u64[np.minimum(off + 1, v.n - 8)].astype(np.int64)
-        chan = v.u64[np.minimum(off + 9, v.n - 8)] & np.uint64(0xFFFF)
+        w0 = v.u64[np.minimum(off, v.n - 8)]  # opcode, then 7 bytes of the record length
+        w1 = v.u64[np.minimum(off + 8, v.n - 8)]  # last length byte, channel id, ...
+        opcode = w0 & np.uint64(0xFF)
+        length = (w0 >> np.uint64(8)).astype(np.int64)
+        chan = ((w1 >> np.uint64(8)) & np.uint64(0xFFFF)).astype(np.int64)
         end = off + 9 + length
         if (
             (opcode != 5).any()
-            or (chan.astype(np.int64) != cid).any()
+            or ((w1 & np.uint64(0xFF)) != 0).any()
+            or (chan != cid).any()
             or (end > n).any()
             or (length < 22).any()
         ):
             raise LogError(f"{self.s.path}: corrupt MCAP: a message index points at no message")
-        return _Hdr(
-            off=off,
-            cid=cid,
-            log=v.u64[off + 15].view(np.int64),
-            pub=v.u64[off + 23].view(np.int64),
-            start=off + 31,
-            end=end,
-            views=v,
-        )
+        return _Hdr(off=off, cid=cid, start=off + 31, end=end, views=v)
 
     def _decode(
         self, batch: Batch, h: _Hdr, names: list[str]
-    ) -> tuple[dict[str, wire.Column], np.ndarray, dict[int, Any]]:
-        """Vectorized decode, per schema, of all rows; rows of channels whose schema the
-        bulk path cannot take are marked bad."""
+    ) -> tuple[dict[str, wire.Column], np.ndarray, list[tuple[int, np.ndarray, dict[str, str]]]]:
+        """Vectorized decode of all rows. Returns the columns, the ``bad`` mask (rows left
+        for the generic decoder) and, per template match, ``(channel, rows, strings)``: the
+        string fields those rows hold (absent ones are not listed)."""
         v: wire.Views = h.views
         n = h.off.size
-        cols: dict[str, wire.Column] = {}
+        cols: dict[str, wire.Column] | None = None
+        col_kinds: dict[str, tuple[int, int, str]] | None = None
         bad = np.ones(n, dtype=bool)
-        descs: dict[int, Any] = {}
+        consts: list[tuple[int, np.ndarray, dict[str, str]]] = []
         by_schema: dict[int, list[int]] = {}
         for c in np.unique(h.cid).tolist():
             by_schema.setdefault(self.s.channels[c].schema_id, []).append(c)
         for _sid, cids in by_schema.items():
             desc = self.descriptor(cids[0])
-            for c in cids:
-                descs[c] = desc
             kinds = wire.field_kinds(desc, names) if (desc is not None and self.bulk) else None
             if kinds is None:
                 continue
-            rows = np.flatnonzero(np.isin(h.cid, cids))
-            part, pbad = wire.decode_flat(v, h.start[rows], h.end[rows], kinds)
-            for name in names:
-                col = cols.get(name)
-                if col is None:
-                    col = cols[name] = _empty_column(n, part.get(name))
-                got = part.get(name)
-                if got is None:
-                    continue
-                if col.values.dtype != got.values.dtype:
-                    col.values = col.values.astype(np.float64)
-                col.values[rows] = got.values
-                col.present[rows] = got.present
-                if got.length is not None:
-                    if col.length is None:
-                        col.length = np.zeros(n, dtype=np.int64)
-                    col.length[rows] = got.length
-            bad[rows] = pbad
+            if cols is None:
+                cols, col_kinds = wire.new_columns(n, kinds), kinds
+            elif {k: x[2] for k, x in kinds.items()} != {
+                k: x[2] for k, x in (col_kinds or {}).items()
+            }:
+                continue  # a second, differently typed schema: generic decoder
+            for c in cids:
+                rows = np.flatnonzero(h.cid == c)
+                todo = np.ones(rows.size, dtype=bool)
+                sizes = h.end[rows] - h.start[rows]
+                tried: set[int] = set()
+                for _ in range(8):  # a few layouts per channel (e.g. with/without a winner)
+                    left = np.flatnonzero(todo & ~np.isin(sizes, list(tried)))
+                    if left.size == 0:
+                        break
+                    first = int(rows[left[0]])
+                    data = bytes(batch.raw[h.start[first] : h.end[first]])
+                    tried.add(len(data))
+                    template = wire.template_of(data)
+                    if template is None:
+                        continue
+                    same = np.flatnonzero(todo & (sizes == len(data)))
+                    ok, strings = wire.decode_template(
+                        v, h.start[rows[same]], kinds, template, data, cols, rows[same]
+                    )
+                    sel = rows[same[ok]]
+                    bad[sel] = False
+                    todo[same[ok]] = False
+                    try:
+                        text = {k: b.decode() for k, b in strings.items()}
+                    except UnicodeDecodeError:
+                        bad[sel] = True
+                        continue
+                    consts.append((c, sel, text))
+                rest = rows[todo]
+                if rest.size:
+                    part, pbad = wire.decode_flat(v, h.start[rest], h.end[rest], kinds)
+                    self._merge(cols, part, names, n, rest, None)
+                    bad[rest] = pbad
+        if cols is None:
+            cols = {}
         for name in names:
             if name not in cols:
                 cols[name] = _empty_column(n, None)
-        return cols, bad, descs
+        return cols, bad, consts
+
+    @staticmethod
+    def _merge(
+        cols: dict[str, wire.Column],
+        part: dict[str, wire.Column],
+        names: list[str],
+        n: int,
+        rows: np.ndarray,
+        pick: np.ndarray | None,
+    ) -> None:
+        """Copy ``part`` (optionally only its rows ``pick``) into ``cols`` at ``rows``."""
+        for name in names:
+            got = part.get(name)
+            col = cols.get(name)
+            if col is None:
+                col = cols[name] = _empty_column(n, got)
+            if got is None:
+                continue
+            vals = got.values if pick is None else got.values[pick]
+            if col.values.dtype != vals.dtype:
+                col.values = col.values.astype(np.float64)
+            col.values[rows] = vals
+            col.present[rows] = got.present if pick is None else got.present[pick]
+            if got.length is not None:
+                if col.length is None:
+                    col.length = np.zeros(n, dtype=np.int64)
+                col.length[rows] = got.length if pick is None else got.length[pick]
 
     def _name_ok(
         self, v: wire.Views, col: wire.Column, cid: np.ndarray, expected: Mapping[int, str]
@@ -307,36 +357,47 @@ class _Loader:
         if h is None:
             return
         v, cid = h.views, h.cid
-        cols, bad, _ = self._decode(batch, h, _VOTE_FIELDS)
-        bad |= ~self._name_ok(
-            v, cols["behavior"], cid, {c: b for c, (_, b) in self.vote_ch.items()}
-        )
-        bad |= ~self._name_ok(
-            v, cols["effector"], cid, {c: e for c, (e, _) in self.vote_ch.items()}
-        )
-        lut_e = {c: self.names["effector"].code(e) for c, (e, _) in self.vote_ch.items()}
-        lut_b = {c: self.names["behavior"].code(b) for c, (_, b) in self.vote_ch.items()}
+        cols, bad, consts = self._decode(batch, h, _VOTE_FIELDS)
+        en, bn = self.names["effector"], self.names["behavior"]
+        lut_e = {c: en.code(e) for c, (e, _) in self.vote_ch.items()}
+        lut_b = {c: bn.code(b) for c, (_, b) in self.vote_ch.items()}
+        eff_names = _lut(cid, lut_e)
+        beh_names = _lut(cid, lut_b)
+        known = np.zeros(cid.size, dtype=bool)
+        for c, rows, text in consts:
+            e, b = (
+                text.get("effector") or self.vote_ch[c][0],
+                text.get("behavior") or self.vote_ch[c][1],
+            )
+            eff_names[rows] = en.code(e)
+            beh_names[rows] = bn.code(b)
+            known[rows] = True
+        rest = ~known & ~bad
+        vote_e = {c: e for c, (e, _) in self.vote_ch.items()}
+        vote_b = {c: b for c, (_, b) in self.vote_ch.items()}
+        bad |= rest & ~self._name_ok(v, cols["behavior"], cid, vote_b)
+        bad |= rest & ~self._name_ok(v, cols["effector"], cid, vote_e)
         value = cols["value"].values.astype(np.float64)
         prio = cols["priority"].values.astype(np.float64)
         life = cols["lifetime_ns"].values.astype(np.int64)
         seq = cols["seq"].values.astype(np.int64)
         arr = cols["arrival_ns"].values.astype(np.int64)
         cast = cols["cast_ns"].values.astype(np.int64)
-        arr = np.where(arr != 0, arr, h.log)
-        cast = np.where(cast != 0, cast, h.pub)
-        eff_names = _lut(cid, lut_e)
-        beh_names = _lut(cid, lut_b)
+        zero = np.flatnonzero(arr == 0)
+        arr[zero] = h.log(zero)
+        zero = np.flatnonzero(cast == 0)
+        cast[zero] = h.pub(zero)
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
             value[i], prio[i] = msg.value, msg.priority
             life[i], seq[i] = msg.lifetime_ns, msg.seq
-            arr[i] = msg.arrival_ns or h.log[i]
-            cast[i] = msg.cast_ns or h.pub[i]
+            arr[i] = msg.arrival_ns or int(h.log(np.array([i]))[0])
+            cast[i] = msg.cast_ns or int(h.pub(np.array([i]))[0])
             if msg.effector:
-                eff_names[i] = self.names["effector"].code(msg.effector)
+                eff_names[i] = en.code(msg.effector)
             if msg.behavior:
-                beh_names[i] = self.names["behavior"].code(msg.behavior)
+                beh_names[i] = bn.code(msg.behavior)
         self.votes.append({
             "effector": eff_names, "behavior": beh_names, "arrival_ns": arr, "cast_ns": cast,
             "value": value, "priority": prio, "lifetime_ns": life, "seq": seq,
@@ -347,23 +408,31 @@ class _Loader:
         if h is None:
             return
         v, cid = h.views, h.cid
-        cols, bad, _ = self._decode(batch, h, _OUTPUT_FIELDS)
-        bad |= ~self._name_ok(v, cols["effector"], cid, self.out_ch)
+        cols, bad, consts = self._decode(batch, h, _OUTPUT_FIELDS)
+        known = np.zeros(cid.size, dtype=bool)
+        for _c, rows, _text in consts:
+            known[rows] = True
+        bad |= ~known & ~bad & ~self._name_ok(v, cols["effector"], cid, self.out_ch)
         n = cid.size
         value = cols["value"].values.astype(np.float64)
         mode = cols["mode"].values.astype(np.int64)
         n_live = cols["n_live"].values.astype(np.int64)
         clamped = cols["clamped"].values.astype(bool)
         t = cols["t_ns"].values.astype(np.int64)
-        t = np.where(t != 0, t, h.log)
+        zero = np.flatnonzero(t == 0)
+        t[zero] = h.log(zero)
         en = self.names["out_effector"]
         eff_names = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
         wn = self.names["winner"]
         winner = np.full(n, wn.code(None), dtype=np.int64)
+        for _c, crow, text in consts:
+            if text.get("effector"):
+                eff_names[crow] = en.code(text["effector"])
+            winner[crow] = wn.code(text.get("winner") or None)
         wc = cols["winner"]
         assert wc.length is not None
         has = wc.present & (wc.length > 0)
-        rows = np.flatnonzero(has & ~bad)
+        rows = np.flatnonzero(has & ~bad & ~known)
         matched = np.zeros(rows.size, dtype=bool)
         for name in self.winner_names:
             eq = wire.bytes_equal(v, wc.values[rows], wc.length[rows], name.encode()) & ~matched
@@ -374,7 +443,7 @@ class _Loader:
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
             value[i], mode[i], n_live[i], clamped[i] = msg.value, msg.mode, msg.n_live, msg.clamped
-            t[i] = msg.t_ns or h.log[i]
+            t[i] = msg.t_ns or int(h.log(np.array([i]))[0])
             if msg.effector:
                 eff_names[i] = en.code(msg.effector)
             winner[i] = wn.code(msg.winner or None)
@@ -408,6 +477,7 @@ class _Loader:
         events_rows: dict[str, list[Any]] = {k: [] for k in EVENT_SCHEMA}
         readings: dict[str, pl.DataFrame] = {}
         boat_rows: list[dict[str, Any]] = []
+        mover_rows: list[dict[str, Any]] = []
         sensor_fields = {
             str(c["name"]): dict(c.get("fields", {})) for c in self.config.components("sensor")
         }
@@ -426,9 +496,16 @@ class _Loader:
             elif topic == WORLD_STATE_TOPIC:
                 for t, data in rows:
                     m = dec(data)
+                    tt = m.t_ns or t
                     boat_rows.append(
-                        {"t_ns": m.t_ns or t, **{k: getattr(m, k) for k in _BOAT_FIELDS}}
-                    )
+                        {"t_ns": tt, **{k: getattr(m, k) for k in _BOAT_FIELDS},
+                         "buoys_passed": m.buoys_passed}
+                    )  # fmt: skip
+                    for mv in getattr(m, "movers", ()):
+                        mover_rows.append(
+                            {"t_ns": tt, "name": mv.name, "x": mv.x, "y": mv.y,
+                             "radius": mv.radius}
+                        )  # fmt: skip
             else:
                 name = topic[len(SENSOR_PREFIX) :]
                 readings[name] = _readings_frame(rows, dec, sensor_fields.get(name))
@@ -450,8 +527,16 @@ class _Loader:
         if boat_rows:
             boat = pl.DataFrame(
                 boat_rows,
-                schema={"t_ns": pl.Int64, **dict.fromkeys(_BOAT_FIELDS, pl.Float64)},
-            )
+                schema={"t_ns": pl.Int64, **dict.fromkeys(_BOAT_FIELDS, pl.Float64),
+                        "buoys_passed": pl.Int64},
+            )  # fmt: skip
+        movers = None
+        if mover_rows:
+            movers = pl.DataFrame(
+                mover_rows,
+                schema={"t_ns": pl.Int64, "name": pl.Utf8, "x": pl.Float64, "y": pl.Float64,
+                        "radius": pl.Float64},
+            )  # fmt: skip
         recovered = not s.whole
         return RunLog(
             config=self.config,
@@ -461,6 +546,7 @@ class _Loader:
             readings=readings,
             geometry=geometry,
             boat=boat,
+            movers=movers,
             mission=mission,
             recovered=recovered,
             recovery_note=recovery_note(s, self.messages) if recovered else "",

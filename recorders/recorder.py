@@ -281,7 +281,12 @@ class McapRecorder(BaseSink):
                 speed=float(boat.get("speed", 0.0)),
                 yaw_rate=float(boat.get("yaw_rate", 0.0)),
                 buoys_passed=int(snapshot.get("buoys_passed", 0)),
-            )
+                movers=[
+                    {"name": str(m.get("name", "")), "x": float(m.get("x", 0.0)),
+                     "y": float(m.get("y", 0.0)), "radius": float(m.get("radius", 0.0))}
+                    for m in snapshot.get("movers") or ()
+                ],
+            )  # fmt: skip
             cid = self._channel("/world/state", WORLD_STATE)
             w.add_message(cid, t_ns, t_ns, state.SerializeToString())
             pose = _pose_in_frame(schemas, t_ns, boat)

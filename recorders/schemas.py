@@ -103,6 +103,16 @@ _BBS_MESSAGES: list[MessageSpec] = [
             ("speed", 5, "double", ""),
             ("yaw_rate", 6, "double", ""),
             ("buoys_passed", 7, "int64", ""),
+            ("movers", 8, ".bbs.v1.Mover", "repeated"),
+        ],
+    ),
+    (
+        "Mover",
+        [
+            ("name", 1, "string", ""),
+            ("x", 2, "double", ""),
+            ("y", 3, "double", ""),
+            ("radius", 4, "double", ""),
         ],
     ),
 ]
@@ -114,6 +124,7 @@ _BBS_COMMENTS = {
     "EffectorOutput": "One effector tick. Topic /bbs/effectors/<effector>; log_time = t_ns.",
     "Event": "Something that happened to a component. Topic /bbs/events; log_time = t_ns.",
     "WorldState": "Simulation ground truth. Topic /world/state; log_time = t_ns.",
+    "Mover": "A moving obstacle in a WorldState.",
 }
 
 # Foxglove well-known schemas (files, package "foxglove"), as published by Foxglove.

@@ -213,3 +213,154 @@ def bytes_equal(v: Views, start: np.ndarray, length: np.ndarray, expected: bytes
         good &= got == np.uint64(want)
     ok[np.flatnonzero(ok)[~good]] = False
     return ok
+
+
+# -- fixed-layout fast path ------------------------------------------------------------------
+# Messages of one channel written by one producer nearly always share a layout: the same
+# fields in the same order with the same lengths. The layout of one message, parsed in plain
+# Python, is a template; every message of the same length whose structural bytes (tags,
+# string lengths, varint continuation bits) match the template parses exactly the same way, so
+# its values can be gathered at fixed offsets. Messages that do not match go to decode_flat.
+
+Template = list[tuple[int, int, bytes, int, int]]  # (number, wire type, structure, at, len)
+
+
+def _varint_at(data: bytes, i: int) -> tuple[int, int]:
+    value, shift, j = 0, 0, i
+    while True:
+        if j >= len(data) or j - i >= 10:
+            raise ValueError("bad varint")
+        b = data[j]
+        value |= (b & 0x7F) << shift
+        j += 1
+        if b < 0x80:
+            return value, j
+        shift += 7
+
+
+def template_of(data: bytes) -> Template | None:
+    """The layout of one message: per field occurrence, its number, wire type, the bytes
+    that fix the structure (tag, and length prefix for strings), and where its value is."""
+    out: Template = []
+    i = 0
+    try:
+        while i < len(data):
+            start = i
+            tag, i = _varint_at(data, i)
+            wt = tag & 7
+            if wt == 0:
+                _, j = _varint_at(data, i)
+                out.append((tag >> 3, 0, data[start:i], i, j - i))
+                i = j
+            elif wt == 1:
+                out.append((tag >> 3, 1, data[start:i], i, 8))
+                i += 8
+            elif wt == 5:
+                out.append((tag >> 3, 5, data[start:i], i, 4))
+                i += 4
+            elif wt == 2:
+                n, j = _varint_at(data, i)
+                out.append((tag >> 3, 2, data[start:j], j, n))
+                i = j + n
+            else:
+                return None
+        if i != len(data):
+            return None
+    except ValueError:
+        return None
+    return out
+
+
+def new_columns(n: int, fields: dict[str, tuple[int, int, str]]) -> dict[str, Column]:
+    cols: dict[str, Column] = {}
+    for name, (_num, _wt, kind) in fields.items():
+        dtype = {"f64": np.float64, "f32": np.float64, "bool": np.bool_, "bytes": np.int64}.get(
+            kind, np.uint64 if kind in ("u64", "uvarint", "u32") else np.int64
+        )
+        cols[name] = Column(
+            np.zeros(n, dtype=dtype),
+            np.zeros(n, dtype=bool),
+            np.zeros(n, dtype=np.int64) if kind == "bytes" else None,
+        )
+    return cols
+
+
+def decode_template(
+    v: Views,
+    start: np.ndarray,
+    fields: dict[str, tuple[int, int, str]],
+    template: Template,
+    data: bytes,
+    out: dict[str, Column],
+    rows: np.ndarray,
+) -> tuple[np.ndarray, dict[str, bytes]]:
+    """Decode the messages at ``start`` (all ``len(data)`` long) that have the layout
+    ``template`` of the message ``data``, and whose string fields hold the same bytes as
+    ``data``'s: their values go to ``out`` at ``rows``. Returns the mask of messages that
+    matched, and the string fields' contents (the same for every matched message)."""
+    size = len(data)
+    width = -(-size // 8) * 8
+    by_number = {num: (name, wt, kind) for name, (num, wt, kind) in fields.items()}
+    mask = bytearray(width)
+    for _num, wt, structure, at, ln in template:
+        for k in range(at - len(structure), at):
+            mask[k] = 0xFF  # tags and length prefixes
+        if wt == 2:
+            for k in range(at, at + ln):
+                mask[k] = 0xFF  # string contents: constant within a template
+        elif wt == 0:
+            for k in range(at, at + ln):
+                mask[k] = 0x80  # a varint's length is fixed by its continuation bits
+    want = np.frombuffer(data + bytes(width - size), dtype="<u8")
+    m64 = np.frombuffer(bytes(mask), dtype="<u8")
+    strided = np.lib.stride_tricks.as_strided(v.u8, shape=(v.n - width + 1, width), strides=(1, 1))
+    block8 = strided[start]  # (n, width): each message's bytes
+    block = block8.view("<u8")  # the same, 8 bytes at a time
+    ok = np.ones(start.size, dtype=bool)
+    for j in np.flatnonzero(m64).tolist():
+        ok &= (block[:, j] & m64[j]) == (want[j] & m64[j])
+    consts: dict[str, bytes] = {}
+    sel = rows[ok]
+    mine = block8[ok] if not ok.all() else block8
+    for num, wt, _structure, at, ln in template:
+        target = by_number.get(num)
+        if target is None:
+            continue
+        name, want_wt, kind = target
+        if want_wt != wt:
+            return np.zeros(start.size, dtype=bool), {}
+        col = out[name]
+        if wt == 2:
+            consts[name] = data[at : at + ln]
+            col.present[sel] = True
+            continue
+        if wt == 1:
+            raw = np.ascontiguousarray(mine[:, at : at + 8]).view("<u8").ravel()
+        elif wt == 5:
+            raw = np.ascontiguousarray(mine[:, at : at + 4]).view("<u4").ravel().astype(np.uint64)
+        else:
+            raw = np.zeros(mine.shape[0], dtype=np.uint64)
+            for k in range(ln):
+                raw |= (mine[:, at + k].astype(np.uint64) & np.uint64(0x7F)) << np.uint64(7 * k)
+        _store(col, kind, raw, sel)
+        col.present[sel] = True
+    return ok, consts
+
+
+def _store(col: Column, kind: str, raw: np.ndarray, rows: slice | np.ndarray) -> None:
+    if kind == "f64":
+        col.values[rows] = raw.view(np.float64)
+    elif kind == "f32":
+        col.values[rows] = raw.astype(np.uint32).view(np.float32).astype(np.float64)
+    elif kind in ("i64", "varint", "bytes"):
+        col.values[rows] = raw.view(np.int64)
+    elif kind in ("varint32", "i32"):
+        col.values[rows] = raw.astype(np.uint32).view(np.int32).astype(np.int64)
+    elif kind in ("u64", "uvarint", "u32"):
+        col.values[rows] = raw
+    elif kind == "zigzag":
+        col.values[rows] = (raw >> np.uint64(1)).view(np.int64) ^ -(raw & np.uint64(1)).view(
+            np.int64
+        )
+    else:  # bool
+        col.values[rows] = raw != 0

@@ -171,9 +171,11 @@ def test_world_geometry_snapshots_and_mission_come_back(tmp_path: Path) -> None:
                                                      "collisions": 0, "docked": True})  # fmt: skip
     for s in (mem, rec):
         s.finish(summary)
-    got, want = load(path), from_memory(mem)
-    assert got.geometry == GEOMETRY
+    got, want = load(path), from_memory(mem, GEOMETRY)
+    assert got.geometry == want.geometry == GEOMETRY
     assert want.boat is not None and got.boat is not None and got.boat.equals(want.boat)
+    assert want.movers is not None and got.movers is not None
+    assert got.movers.equals(want.movers)
     assert got.mission == want.mission == summary.mission
 
 
@@ -212,3 +214,26 @@ def test_recorder_finishes_the_file_when_the_run_raises(tmp_path: Path) -> None:
     assert not log.recovered
     assert log.votes.equals(from_memory(mem).votes)
     assert math.isclose(log.outputs.height, len(mem.outputs))
+
+
+def test_short_default_scenario_run_round_trips(tmp_path: Path) -> None:
+    sim = pytest.importorskip("bbs_replay.sim")
+    scenario = sim.load_scenario("default")
+    geometry = sim.build(scenario).world.geometry()
+    path = tmp_path / "sim.mcap"
+    mem = MemorySink()
+    rec = McapRecorder(path, geometry=geometry)
+    summary = sim.simulate(scenario, duration_ns=seconds(30), sinks=[mem, rec])
+    got, want = load(path), from_memory(mem, geometry)
+    assert got.votes.height > 100 and got.votes.equals(want.votes)
+    assert got.outputs.equals(want.outputs)
+    assert got.events.equals(want.events)
+    for name, df in want.readings.items():
+        assert got.readings[name].equals(df.cast(got.readings[name].schema)), name  # type: ignore[arg-type]
+    assert got.boat is not None and want.boat is not None and got.boat.equals(want.boat)
+    assert (got.movers is None) == (want.movers is None)
+    if want.movers is not None and got.movers is not None:
+        assert got.movers.equals(want.movers)
+    assert got.geometry == geometry
+    assert got.mission == summary.mission
+    assert got.config.scenario == scenario.text
