@@ -1,0 +1,27 @@
+"""``bbs demo``: the whole product on the built-in scenario, as a new user runs it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from bbs_replay.cli import main
+from recorders.reader import load
+
+
+def test_demo_records_replays_resimulates_and_writes_the_files(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    res = CliRunner().invoke(main, ["demo", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    text = res.output
+    assert (out / "run.mcap").stat().st_size > 0 and (out / "run.rrd").stat().st_size > 0
+    assert "the live policy replayed bit for bit: yes" in text
+    for policy in ("weighted", "consume_once", "plain_mean", "damn", "wta_incumbent"):
+        assert policy in text
+    assert "7/7 buoys, 0 collisions, docked: yes" in text
+    assert "replay is open-loop" in text and f"rerun {out / 'run.rrd'}" in text
+    wide = [line for line in text.splitlines() if len(line) > 100 and str(out) not in line]
+    assert not wide, "output wider than 100 columns"
+    log = load(out / "run.mcap")
+    assert not log.recovered and log.mission is not None and log.mission["docked"]
