@@ -1,0 +1,164 @@
+"""``bbs replay`` and ``bbs policies`` on real MCAP files: output formats and bad input."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import polars as pl
+import pytest
+from click.testing import CliRunner
+
+from bbs_replay.cli import main
+from bbs_replay.sim import build, load_scenario
+from recorders.recorder import McapRecorder
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    setup = build(load_scenario("default"), seed=2)
+    path = tmp_path_factory.mktemp("replay") / "run.mcap"
+    with McapRecorder(path, geometry=setup.world.geometry()) as rec:
+        setup.agent.run(
+            setup.duration_ns,
+            seed=setup.seed,
+            sinks=[rec],
+            world=setup.world,
+            physics_period_ns=setup.physics_period_ns,
+            scenario=setup.scenario.text,
+        )
+    return path
+
+
+def run(*args: str) -> tuple[int, str, str]:
+    res = CliRunner().invoke(main, list(args))
+    return res.exit_code, res.stdout, res.stderr
+
+
+def test_replay_json_rows_have_the_documented_keys(sim_log: Path) -> None:
+    code, out, _ = run(
+        "replay", str(sim_log), "--policy", "weighted", "--policy", "plain_mean", "--format", "json"
+    )
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["open_loop"] is True and "open-loop" in doc["note"]
+    keys = {
+        "effector",
+        "policy",
+        "ticks",
+        "max_abs_diff",
+        "mean_abs_diff",
+        "rms_diff",
+        "frac_changed",
+        "first_divergence_ns",
+    }
+    assert {(r["effector"], r["policy"]) for r in doc["rows"]} == {
+        ("speed", "weighted"),
+        ("speed", "plain_mean"),
+        ("turn_rate", "weighted"),
+        ("turn_rate", "plain_mean"),
+    }
+    for r in doc["rows"]:
+        assert keys <= set(r)
+        if r["policy"] == "weighted":  # the live policy: bit for bit
+            assert r["max_abs_diff"] == 0.0 and r["first_divergence_ns"] is None
+        else:
+            assert r["max_abs_diff"] > 0 and r["frac_changed"] > 0
+
+
+def test_replay_text_says_it_is_open_loop_and_fits_100_columns(sim_log: Path) -> None:
+    code, out, _ = run(
+        "replay",
+        str(sim_log),
+        "--policy",
+        "consume_once",
+        "--drop",
+        "wander",
+        "--scale-lifetime",
+        "0.5",
+        "--add-latency",
+        "avoid_obstacle=20ms",
+    )
+    assert code == 0
+    assert "what-if: drop wander; scale lifetime of every behavior by 0.5; add 20 ms" in out
+    assert "open-loop" in out
+    assert all(len(line) <= 100 for line in out.splitlines())
+
+
+def test_replay_csv_parquet_and_series(sim_log: Path, tmp_path: Path) -> None:
+    code, out, _ = run("replay", str(sim_log), "--policy", "damn", "--format", "csv")
+    assert code == 0 and out.splitlines()[0].startswith("effector,policy,ticks")
+    pq = tmp_path / "rows.parquet"
+    series = tmp_path / "ticks.parquet"
+    code, _, _ = run(
+        "replay",
+        str(sim_log),
+        "--policy",
+        "decay",
+        "--format",
+        "parquet",
+        "-o",
+        str(pq),
+        "--series",
+        str(series),
+    )
+    assert code == 0
+    assert pl.read_parquet(pq)["policy"].to_list() == ["decay", "decay"]
+    ticks = pl.read_parquet(series)
+    assert {"t_ns", "live_value", "value", "abs_diff", "mode", "live_mode"} <= set(ticks.columns)
+    assert ticks.height > 1000
+
+
+def test_the_default_policy_is_the_live_one(sim_log: Path) -> None:
+    code, out, _ = run("replay", str(sim_log), "--format", "json")
+    assert code == 0
+    assert {r["policy"] for r in json.loads(out)["rows"]} == {"weighted"}
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--policy", "nope"], "unknown policy 'nope'"),
+        (["--policy", "no_such_module:fn"], "cannot import module 'no_such_module'"),
+        (["--drop", "ghost"], "--drop: the log has no behavior 'ghost'"),
+        (["--set-priority", "wander"], "expected NAME=VALUE"),
+        (["--set-priority", "wander=abc"], "is not a number"),
+        (["--add-latency", "wander=5parsecs"], "is not a duration"),
+        (["--effector", "rudder"], "no effector 'rudder'"),
+        (["--format", "parquet"], "needs -o FILE"),
+        (["--series", "x.txt"], "must end in .csv or .parquet"),
+    ],
+)
+def test_bad_replay_input_is_one_clear_line(sim_log: Path, args: list[str], words: str) -> None:
+    code, out, err = run("replay", str(sim_log), *args)
+    assert code != 0
+    assert words in err
+    assert "Traceback" not in err + out
+
+
+def test_a_missing_log_is_one_clear_line(tmp_path: Path) -> None:
+    code, _, err = run("replay", str(tmp_path / "nothere.mcap"))
+    assert code != 0 and "nothere.mcap" in err and "Traceback" not in err
+
+
+def test_a_policy_from_an_entry_point(
+    sim_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A package registering a policy under the ``bbs_replay.policies`` entry point group."""
+    (tmp_path / "plugpol.py").write_text(
+        "def halve(live, ctx):\n"
+        '    """half the plain mean"""\n'
+        "    return sum(v.value for v in live) / len(live) / 2 if live else None\n"
+    )
+    dist = tmp_path / "plugpol-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: plugpol\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[bbs_replay.policies]\nhalve = plugpol:halve\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    code, out, _ = run("policies")
+    assert code == 0 and "halve" in out and "half the plain mean" in out
+    code, out, err = run("replay", str(sim_log), "--policy", "halve", "--format", "json")
+    assert code == 0, err
+    assert {r["policy"] for r in json.loads(out)["rows"]} == {"halve"}
+    sys.modules.pop("plugpol", None)
