@@ -291,6 +291,21 @@ def iter_batches(
         yield _loose_batch(s, channels)
 
 
+def iter_log_times(s: Scan) -> Iterator[tuple[int, np.ndarray]]:
+    """``(channel id, log times)`` per chunk and channel, from the message indexes without
+    decompressing when the file has them, else by walking the chunks."""
+    for c in s.chunks:
+        if c.message_index is not None:
+            for cid, ioff in c.message_index.items():
+                _got, entries = _index_entries(s, ioff)
+                yield cid, entries[:, 0]
+        else:
+            b = _batch(s, [c], None)
+            yield from b.log_times.items()
+    if s.loose:
+        yield from _loose_batch(s, None).log_times.items()
+
+
 def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
     parts: list[bytes] = []
     offs: dict[int, list[np.ndarray]] = {}

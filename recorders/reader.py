@@ -54,13 +54,19 @@ MODE_NAMES = {0: "MODE_UNSPECIFIED", 1: "FUSED", 2: "OVERRIDE", 3: "FALLBACK", 4
 _BOAT_FIELDS = ("x", "y", "heading", "speed", "yaw_rate")
 
 
-def load(path: str | Path, *, bulk: bool = True) -> RunLog:
+def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = None) -> RunLog:
     """Read a bbs log. ``bulk=False`` decodes every message with the generic decoder (slow;
-    for checking the bulk path)."""
+    for checking the bulk path). ``stats``, if given, receives how many vote/output messages
+    each path decoded (``bulk_rows``, ``generic_rows``)."""
     s = scan(path)
     try:
         config = _config(s)
-        return _Loader(s, config, bulk).run()
+        loader = _Loader(s, config, bulk)
+        log = loader.run()
+        if stats is not None:
+            stats["generic_rows"] = loader.generic_rows
+            stats["bulk_rows"] = log.votes.height + log.outputs.height - loader.generic_rows
+        return log
     finally:
         s.close()
 
@@ -143,6 +149,7 @@ class _Loader:
         self.outputs: list[dict[str, Any]] = []
         self.others: dict[int, list[tuple[int, bytes]]] = {c: [] for c in self.other_ch}
         self.messages = 0
+        self.generic_rows = 0
         self.names = {
             k: _Names() for k in ("effector", "behavior", "out_effector", "winner", "mode")
         }
@@ -387,6 +394,7 @@ class _Loader:
         arr[zero] = h.log(zero)
         zero = np.flatnonzero(cast == 0)
         cast[zero] = h.pub(zero)
+        self.generic_rows += int(bad.sum())
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
@@ -439,6 +447,7 @@ class _Loader:
             winner[rows[eq]] = wn.code(name)
             matched |= eq
         bad[rows[~matched]] = True
+        self.generic_rows += int(bad.sum())
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))

@@ -105,6 +105,8 @@ class McapRecorder(BaseSink):
         self.counts = {"readings": 0, "votes": 0, "outputs": 0, "events": 0, "world": 0}
         self.finished = False
         self.last_t_ns = 0
+        self.start_ns: int | None = None
+        self.summary: RunSummary | None = None
 
     # -- context manager
     def __enter__(self) -> McapRecorder:
@@ -142,6 +144,7 @@ class McapRecorder(BaseSink):
         if self._w is not None:
             raise LogError("an McapRecorder records one run; make a new one for the next run")
         self._info = run
+        self.start_ns = run.start_ns
         sensors = {
             str(c["name"]): dict(c.get("fields", {}))
             for c in run.agent.get("components", [])
@@ -302,6 +305,7 @@ class McapRecorder(BaseSink):
         if self.finished or self._w is None:
             return
         self.finished = True
+        self.summary = summary
         try:
             self._w.add_metadata(
                 "bbs.summary",

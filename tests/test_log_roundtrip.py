@@ -31,7 +31,9 @@ def record(path: Path, seed: int, duration_s: float = 20.0, **kw: Any) -> Memory
 
 
 def assert_same(path: Path, mem: MemorySink, *, bulk: bool = True) -> None:
-    got, want = load(path, bulk=bulk), from_memory(mem)
+    stats: dict[str, int] = {}
+    got, want = load(path, bulk=bulk, stats=stats), from_memory(mem)
+    assert stats["generic_rows"] == (0 if bulk else got.votes.height + got.outputs.height)
     assert got.votes.height > 1000
     assert got.votes.equals(want.votes)
     assert got.outputs.equals(want.outputs)

@@ -41,7 +41,9 @@ def _register() -> None:
     # Each command lives in its own module; importing it adds it to ``main``.
     from . import (  # noqa: F401
         cmd_demo,
+        cmd_info,
         cmd_policies,
+        cmd_record,
         cmd_replay,
         cmd_view,
     )

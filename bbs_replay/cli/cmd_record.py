@@ -1,0 +1,96 @@
+"""``bbs record -o run.mcap``: run a simulation and record it, with a progress bar."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ..errors import ConfigError
+from ..timeutil import NS_PER_S
+from . import main
+
+
+@main.command("record")
+@click.option(
+    "-o", "--output", "output", required=True,
+    type=click.Path(dir_okay=False, path_type=Path), help="The .mcap file to write.",
+)  # fmt: skip
+@click.option(
+    "--scenario", default="default", show_default=True,
+    help="A built-in scenario name or a scenario .toml file.",
+)  # fmt: skip
+@click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
+@click.option(
+    "--duration", type=float, default=None, metavar="S",
+    help="Simulated seconds (default: the scenario's; the run also ends soon after docking).",
+)  # fmt: skip
+@click.option("--policy", default=None, help="Fusion policy (default: the scenario's).")
+@click.option(
+    "--compression", type=click.Choice(["zstd", "lz4", "none"]), default="zstd",
+    show_default=True, help="Chunk compression.",
+)  # fmt: skip
+def record_cmd(
+    output: Path,
+    scenario: str,
+    seed: int | None,
+    duration: float | None,
+    policy: str | None,
+    compression: str,
+) -> None:
+    """Run a simulation and record every reading, vote, output and event to an MCAP log."""
+    from recorders.recorder import McapRecorder
+
+    from ..sim import build, load_scenario
+
+    if duration is not None and not (duration > 0 and duration < 1e9):
+        raise ConfigError(f"--duration must be a number of seconds > 0, got {duration}")
+    if not output.parent.is_dir():
+        raise ConfigError(f"{output.parent}: no such directory for -o")
+    sc = load_scenario(scenario)
+    setup = build(sc, seed=seed, policy=policy)
+    duration_ns = setup.duration_ns if duration is None else round(duration * NS_PER_S)
+    rec = McapRecorder(output, compression=compression, geometry=setup.world.geometry())
+    done = {"t": 0}
+    bar: Any
+    with click.progressbar(
+        length=duration_ns, label=f"recording {output.name}", file=sys.stderr,
+        show_eta=True, item_show_func=lambda _x: None,
+    ) as bar:  # fmt: skip
+
+        def progress(t_ns: int) -> None:
+            bar.update(t_ns - done["t"])
+            done["t"] = t_ns
+
+        try:
+            summary = setup.agent.run(
+                duration_ns, seed=setup.seed, sinks=[rec], world=setup.world,
+                physics_period_ns=setup.physics_period_ns, scenario=sc.text, progress=progress,
+            )  # fmt: skip
+        except KeyboardInterrupt:
+            c = rec.counts
+            end = rec.summary.end_ns if rec.summary is not None else rec.last_t_ns
+            t = (end - (rec.start_ns or 0)) / NS_PER_S
+            click.echo("", err=True)
+            click.echo(
+                f"interrupted at t={t:.2f} s; the log holds {c['votes']} votes, "
+                f"{c['outputs']} outputs, {c['readings']} readings and {c['events']} events "
+                f"and is finished: {output}",
+                err=True,
+            )
+            sys.exit(130)
+        bar.update(duration_ns - done["t"])
+    m = summary.mission
+    mission = (
+        f"; {m.get('buoys_passed')}/{m.get('buoys_total')} buoys, "
+        f"{m.get('collisions')} collisions, {'docked' if m.get('docked') else 'not docked'}"
+        if m
+        else ""
+    )
+    click.echo(
+        f"recorded {summary.end_ns / NS_PER_S:.2f} s to {output}: {summary.votes} votes, "
+        f"{summary.outputs} outputs, {summary.readings} readings, {summary.events} events"
+        f"{mission}"
+    )

@@ -1,0 +1,214 @@
+"""What any MCAP file holds: topics, schemas, counts, rates, duration (``bbs info``).
+
+:func:`summarize` works on every MCAP file, bbs log or not, whole or truncated; for a bbs log
+:func:`summarize_run` adds the run: policy, components and their rates, mission metrics.
+The keys are documented in docs/json-outputs.md (``## bbs info``).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bbs_replay.errors import LogError
+
+from .mcapscan import Scan, iter_batches, iter_log_times, scan
+from .reader import recovery_note
+from .runlog import RunConfig
+
+MISSION_KEYS = ("buoys_passed", "buoys_total", "collisions", "docked")
+
+
+def _rate(n: int, first: int | None, last: int | None) -> float | None:
+    if n < 2 or first is None or last is None or last <= first:
+        return None
+    return (n - 1) / ((last - first) / 1e9)
+
+
+def summarize(path: str | Path) -> dict[str, Any]:
+    """A generic summary of one MCAP file (raises :class:`LogError` if it is not one)."""
+    s = scan(path)
+    try:
+        return _summarize(s)
+    finally:
+        s.close()
+
+
+def _summarize(s: Scan) -> dict[str, Any]:
+    counts: dict[int, int] = {}
+    first: dict[int, int] = {}
+    last: dict[int, int] = {}
+    for cid, times in iter_log_times(s):
+        if times.size == 0:
+            continue
+        counts[cid] = counts.get(cid, 0) + int(times.size)
+        lo, hi = int(times.min()), int(times.max())
+        first[cid] = min(first.get(cid, lo), lo)
+        last[cid] = max(last.get(cid, hi), hi)
+    total = sum(counts.values())
+    start = min(first.values()) if first else None
+    end = max(last.values()) if last else None
+    topics = []
+    for cid, ch in sorted(s.channels.items(), key=lambda kv: kv[1].topic):
+        schema = s.schemas.get(ch.schema_id)
+        n = counts.get(cid, 0)
+        topics.append({
+            "topic": ch.topic,
+            "schema": schema.name if schema is not None else "",
+            "encoding": ch.message_encoding,
+            "messages": n,
+            "first_ns": first.get(cid),
+            "last_ns": last.get(cid),
+            "rate_hz": _rate(n, first.get(cid), last.get(cid)),
+        })  # fmt: skip
+    compressions = sorted({c.compression or "none" for c in s.chunks})
+    return {
+        "path": s.path,
+        "kind": "bbs" if "bbs.run" in s.metadata else "mcap",
+        "whole": s.whole,
+        "recovered": not s.whole,
+        "recovery_note": "" if s.whole else recovery_note(s, total),
+        "messages": total,
+        "chunks": len(s.chunks),
+        "compression": compressions,
+        "start_ns": start,
+        "end_ns": end,
+        "duration_s": (end - start) / 1e9 if start is not None and end is not None else 0.0,
+        "topics": topics,
+        "schemas": sorted({sc.name for sc in s.schemas.values()}),
+        "metadata": sorted(s.metadata),
+        "bytes": s.size,
+    }
+
+
+def summarize_run(path: str | Path) -> dict[str, Any]:
+    """The generic summary plus, for a bbs log, the run (LogError if the file is not MCAP;
+    a non-bbs MCAP gets the generic summary only, ``kind == "mcap"``)."""
+    s = scan(path)
+    try:
+        info = _summarize(s)
+        if info["kind"] != "bbs":
+            return info
+        from .reader import _config
+
+        config = _config(s)
+        info.update(_run_part(s, config, info))
+        return info
+    finally:
+        s.close()
+
+
+def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any]:
+    by_topic = {t["topic"]: t for t in info["topics"]}
+    summary_md = s.metadata.get("bbs.summary")
+    summary: dict[str, Any] | None = None
+    mission: dict[str, Any] = {}
+    if summary_md is not None:
+        summary = {}
+        for k in ("end_ns", "readings", "votes", "outputs", "events"):
+            try:
+                summary[k] = int(summary_md.get(k, ""))
+            except ValueError:
+                summary[k] = None
+        summary["interrupted"] = summary_md.get("interrupted") == "true"
+        for k in ("refused", "faults"):
+            try:
+                summary[k] = json.loads(summary_md.get(k, "{}"))
+            except json.JSONDecodeError:
+                summary[k] = {}
+        try:
+            mission = dict(json.loads(summary_md.get("mission", "{}")) or {})
+        except (json.JSONDecodeError, TypeError, ValueError):
+            mission = {}
+    elif "/world/state" in by_topic:
+        mission = _last_buoys_passed(s)
+    mission_out = {k: mission.get(k) for k in MISSION_KEYS}
+    mission_out.update({k: v for k, v in mission.items() if k not in mission_out})
+    span = info["duration_s"]
+    components = []
+    for c in config.agent["components"]:
+        name, kind = str(c.get("name")), str(c.get("kind"))
+        period = int(c.get("period_ns") or 0)
+        if kind == "sensor":
+            topics = [f"/bbs/sensors/{name}"]
+        elif kind == "effector":
+            topics = [f"/bbs/effectors/{name}"]
+        else:
+            topics = [t for t in by_topic if t.startswith("/bbs/votes/") and
+                      t.rsplit("/", 1)[1] == name]  # fmt: skip
+        n = sum(by_topic[t]["messages"] for t in topics if t in by_topic)
+        components.append({
+            "name": name,
+            "kind": kind,
+            "period_ns": period,
+            "rate_hz": 1e9 / period if period else None,
+            "messages": n,
+            "measured_rate_hz": n / span if span > 0 else None,
+        })  # fmt: skip
+    start = config.start_ns
+    end = summary["end_ns"] if summary and summary.get("end_ns") is not None else info["end_ns"]
+
+    def count(prefix: str) -> int:
+        return sum(t["messages"] for t in info["topics"] if t["topic"].startswith(prefix))
+
+    return {
+        "format_version": config.format_version,
+        "package_version": config.package_version,
+        "policy": config.policy,
+        "p_max": config.p_max,
+        "supersede": config.supersede,
+        "seed": config.seed,
+        "clock": config.clock,
+        "run_start_ns": start,
+        "run_end_ns": end,
+        "run_duration_s": (end - start) / 1e9 if end is not None else 0.0,
+        "planned_duration_s": config.duration_ns / 1e9,
+        "scenario": config.scenario.splitlines()[0] if config.scenario else "",
+        "counts": {
+            "votes": count("/bbs/votes/"),
+            "outputs": count("/bbs/effectors/"),
+            "readings": count("/bbs/sensors/"),
+            "events": count("/bbs/events"),
+            "world": count("/world/"),
+        },
+        "summary": summary,
+        "interrupted": summary["interrupted"] if summary else None,
+        "components": components,
+        "mission": mission_out,
+    }
+
+
+def _last_buoys_passed(s: Scan) -> dict[str, Any]:
+    """Without a bbs.summary (recovered log): buoys passed so far, from the last world state."""
+    cid = next((c for c, ch in s.channels.items() if ch.topic == "/world/state"), None)
+    if cid is None:
+        return {}
+    from mcap_protobuf.decoder import DecoderFactory
+
+    ch = s.channels[cid]
+    dec = DecoderFactory().decoder_for(ch.message_encoding, s.schemas.get(ch.schema_id))
+    if dec is None:
+        return {}
+    best: tuple[int, bytes] | None = None
+    for b in iter_batches(s, {cid}):
+        offs = b.offsets.get(cid)
+        if offs is None or offs.size == 0:
+            continue
+        i = int(np.argmax(b.log_times[cid]))
+        off = int(offs[i])
+        (ln,) = np.frombuffer(b.raw, dtype="<u8", count=1, offset=off + 1)
+        t = int(b.log_times[cid][i])
+        if best is None or t >= best[0]:
+            best = (t, b.raw[off + 31 : off + 9 + int(ln)])
+    if best is None:
+        return {}
+    try:
+        return {"buoys_passed": int(dec(best[1]).buoys_passed)}
+    except Exception:
+        return {}
+
+
+__all__ = ["MISSION_KEYS", "LogError", "summarize", "summarize_run"]
