@@ -1,0 +1,261 @@
+"""Behavior influence per effector and behavior (``docs/analyzers.md`` defines every metric).
+
+    from analyzers.influence import influence_rows
+    rows = influence_rows(log)                      # the live policy, the whole run
+    rows = influence_rows(log, "priority_wta", window=Window(0, 30 * 10**9))
+
+Every fusion is computed over the whole log (so the votes live at a window's start are
+right); the metrics then average over the ticks in the window ``[start, end)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from bbs_replay.errors import ConfigError
+from bbs_replay.fusion import Policy
+from bbs_replay.replay import Prepared, batchable, prepare
+
+from .shapley import (
+    GENERIC_BUDGET,
+    MAX_SHAPLEY,
+    loo_generic,
+    loo_slots,
+    shapley_generic,
+    shapley_slots,
+)
+from .ticks import TickWeights, resolve, tick_weights
+
+NS = 1_000_000_000
+
+#: the keys of one influence row, in order (``docs/json-outputs.md``)
+ROW_KEYS = (
+    "effector", "behavior", "policy", "ticks", "votes", "presence", "weight_share",
+    "override_share", "suppressed_share", "loo_mean_abs", "shapley_mean", "shapley_mean_abs",
+    "votes_per_tick", "vote_rate_hz", "mean_lifetime_s", "mean_priority", "refused_votes",
+    "faults",
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Window:
+    """A time window ``[start_ns, end_ns)`` in log time (ns)."""
+
+    start_ns: int
+    end_ns: int
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / NS
+
+    def mask(self, t: np.ndarray) -> np.ndarray:
+        return np.asarray((t >= self.start_ns) & (t < self.end_ns))
+
+
+def log_window(log: Any) -> Window:
+    """The whole log: from its start to just after its last tick or arrival."""
+    start = int(log.start_ns)
+    end = max(int(log.end_ns) + 1, start + int(log.config.duration_ns))
+    return Window(start, end)
+
+
+def resolve_window(log: Any, start_ns: int | None = None, end_ns: int | None = None) -> Window:
+    """The window ``[start_ns, end_ns)`` (absolute log times; ``None``: the log's own bound)
+    clipped to the log. A window that is empty or lies outside the log is a ConfigError."""
+    whole = log_window(log)
+    s = whole.start_ns if start_ns is None else start_ns
+    e = whole.end_ns if end_ns is None else end_ns
+
+    def sec(t: int) -> str:
+        return f"{(t - whole.start_ns) / NS:g} s"
+
+    if e <= s:
+        raise ConfigError(f"the window is empty: --end ({sec(e)}) must be after --start ({sec(s)})")
+    if s >= whole.end_ns or e <= whole.start_ns:
+        raise ConfigError(
+            f"the window [{sec(s)}, {sec(e)}) lies outside the log, which spans "
+            f"[0 s, {sec(whole.end_ns)})"
+        )
+    w = Window(max(s, whole.start_ns), min(e, whole.end_ns))
+    t = log.outputs["t_ns"].to_numpy()
+    if not w.mask(t).any():
+        raise ConfigError(f"the window [{sec(w.start_ns)}, {sec(w.end_ns)}) holds no effector tick")
+    return w
+
+
+@dataclass
+class EffectorInfluence:
+    """One effector under one policy: the per-tick matrices, leave-one-out and Shapley."""
+
+    tw: TickWeights
+    loo: np.ndarray  # (nb, n) |v(all) - v(all - b)|
+    phi: np.ndarray | None  # (nb, n) Shapley values, None when not computed
+    shapley_note: str | None = None
+
+
+def analyze_effector(
+    log: Any,
+    prep: Prepared,
+    effector: str,
+    policy: str | Policy,
+    *,
+    shapley: bool = True,
+    max_shapley: int = MAX_SHAPLEY,
+) -> EffectorInfluence:
+    pol = resolve(policy)
+    tw = tick_weights(prep, effector, pol)
+    nb = len(tw.behaviors)
+    spec = prep.specs[effector]
+    note: str | None = None
+    phi: np.ndarray | None = None
+    if batchable(pol, prep.supersede):
+        table = prep.slot_table(effector)
+        loo = loo_slots(table, spec, prep.p_max)
+        if shapley and nb <= max_shapley:
+            phi = shapley_slots(table, spec, prep.p_max)
+    else:
+        assert tw.value is not None
+        loo = loo_generic(log, prep, effector, pol.name, tw.value, tw.behaviors)
+        n_votes = sum(len(r) for r in prep.groups[effector].values())
+        if shapley and nb <= max_shapley and n_votes * (1 << nb) <= GENERIC_BUDGET:
+            phi = shapley_generic(log, effector, pol.name, tw.behaviors)
+        elif shapley and nb <= max_shapley:
+            note = (f"Shapley values under {pol.name!r} on {effector!r} skipped: "
+                    f"{1 << nb} replays of {n_votes} votes exceed the budget")  # fmt: skip
+    if shapley and nb > max_shapley:
+        note = (f"Shapley values on {effector!r} skipped: {nb} behaviors, exact values are "
+                f"computed for at most {max_shapley}")  # fmt: skip
+    return EffectorInfluence(tw, loo, phi, note)
+
+
+def _mean(x: np.ndarray) -> np.ndarray:
+    if x.shape[-1] == 0:
+        return np.full(x.shape[:-1], np.nan)
+    out: np.ndarray = x.mean(axis=-1)
+    return out
+
+
+def rows_for(
+    ei: EffectorInfluence, log: Any, window: Window, votes: pl.DataFrame | None = None
+) -> list[dict[str, Any]]:
+    """The influence rows of one effector and policy over ``window``."""
+    tw = ei.tw
+    sel = window.mask(tw.ticks)
+    n_sel = int(sel.sum())
+    presence = _mean(tw.live[:, sel].astype(np.float64))
+    weight = _mean(tw.weight[:, sel])
+    override = _mean(tw.override[:, sel].astype(np.float64))
+    supp = _mean(tw.suppressed[:, sel].astype(np.float64))
+    loo = _mean(ei.loo[:, sel])
+    counted = tw.count[:, sel].sum(axis=1)
+    present = tw.live[:, sel].sum(axis=1)
+    phi_mean = _mean(ei.phi[:, sel]) if ei.phi is not None else None
+    phi_abs = _mean(np.abs(ei.phi[:, sel])) if ei.phi is not None else None
+    stats = vote_stats(log, tw.effector, window, votes)
+    events = event_counts(log, window)
+    rows = []
+    for j, b in enumerate(tw.behaviors):
+        vs = stats.get(b, {})
+        ev = events.get(b, {})
+        rows.append({
+            "effector": tw.effector,
+            "behavior": b,
+            "policy": tw.policy,
+            "ticks": n_sel,
+            "votes": int(vs.get("votes", 0)),
+            "presence": float(presence[j]),
+            "weight_share": float(weight[j]),
+            "override_share": float(override[j]),
+            "suppressed_share": float(supp[j]),
+            "loo_mean_abs": float(loo[j]),
+            "shapley_mean": None if phi_mean is None else float(phi_mean[j]),
+            "shapley_mean_abs": None if phi_abs is None else float(phi_abs[j]),
+            "votes_per_tick": float(counted[j] / present[j]) if present[j] else None,
+            "vote_rate_hz": int(vs.get("votes", 0)) / window.duration_s,
+            "mean_lifetime_s": vs.get("mean_lifetime_s"),
+            "mean_priority": vs.get("mean_priority"),
+            "refused_votes": int(ev.get("refused_vote", 0)),
+            "faults": int(ev.get("fault", 0)),
+        })  # fmt: skip
+    return rows
+
+
+def vote_stats(
+    log: Any, effector: str, window: Window, votes: pl.DataFrame | None = None
+) -> dict[str, dict[str, Any]]:
+    """Per behavior: votes on ``effector`` arriving in the window, their mean lifetime (s)
+    and mean priority."""
+    df = log.votes if votes is None else votes
+    agg = (
+        df.lazy()
+        .filter(
+            (pl.col("effector") == effector)
+            & (pl.col("arrival_ns") >= window.start_ns)
+            & (pl.col("arrival_ns") < window.end_ns)
+        )
+        .group_by("behavior")
+        .agg(
+            pl.len().alias("votes"),
+            (pl.col("lifetime_ns").mean() / NS).alias("mean_lifetime_s"),
+            pl.col("priority").mean().alias("mean_priority"),
+        )
+        .collect()
+    )
+    return {r["behavior"]: r for r in agg.to_dicts()}
+
+
+def event_counts(log: Any, window: Window) -> dict[str, dict[str, int]]:
+    """Per component: ``refused_vote`` and ``fault`` events in the window."""
+    ev = log.events
+    if ev.height == 0:
+        return {}
+    agg = (
+        ev.filter(pl.col("kind").is_in(["refused_vote", "fault"])
+                  & (pl.col("t_ns") >= window.start_ns) & (pl.col("t_ns") < window.end_ns))
+        .group_by(["component", "kind"]).len()
+    )  # fmt: skip
+    out: dict[str, dict[str, int]] = {}
+    for r in agg.to_dicts():
+        out.setdefault(r["component"], {})[r["kind"]] = int(r["len"])
+    return out
+
+
+def influence(
+    log: Any,
+    policy: str | Policy | None = None,
+    *,
+    window: Window | None = None,
+    effectors: Sequence[str] | None = None,
+    shapley: bool = True,
+    prepared: Prepared | None = None,
+) -> dict[str, EffectorInfluence]:
+    """Per effector, the influence analysis of ``log`` under ``policy`` (default: the live
+    one). ``window`` only restricts what :func:`rows_for` averages."""
+    prep = prepared if prepared is not None else prepare(log, effectors=effectors)
+    pol = policy if policy is not None else log.config.policy
+    names = list(effectors) if effectors is not None else list(prep.specs)
+    return {e: analyze_effector(log, prep, e, pol, shapley=shapley) for e in names}
+
+
+def influence_rows(
+    log: Any,
+    policy: str | Policy | None = None,
+    *,
+    window: Window | None = None,
+    effectors: Sequence[str] | None = None,
+    shapley: bool = True,
+) -> list[dict[str, Any]]:
+    """:data:`ROW_KEYS` rows, one per effector and behavior, under ``policy``."""
+    w = window if window is not None else log_window(log)
+    res = influence(log, policy, effectors=effectors, shapley=shapley)
+    return [r for ei in res.values() for r in rows_for(ei, log, w)]
+
+
+def by_behavior(rows: Sequence[Mapping[str, Any]], key: str) -> dict[tuple[str, str], Any]:
+    """``{(effector, behavior): row[key]}``, for tests and quick looks."""
+    return {(r["effector"], r["behavior"]): r[key] for r in rows}

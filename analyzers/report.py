@@ -1,0 +1,75 @@
+"""The whole influence report of a log: what ``bbs report`` prints (``docs/analyzers.md``).
+
+from analyzers.report import build_report
+rep = build_report(log, policies=["priority_wta"], start_ns=0, end_ns=60 * 10**9)
+rep["rows"], rep["effectors"], rep["mission"], rep["legs"], rep["seed_claim"]
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from bbs_replay.fusion import get_policy
+from bbs_replay.replay import prepare
+
+from . import effector_stats as es
+from .influence import NS, analyze_effector, resolve_window, rows_for
+from .mission import leg_rows, legs, mission
+from .seed_claim import seed_claim
+from .shapley import MAX_SHAPLEY
+
+
+def build_report(
+    log: Any,
+    *,
+    policies: Sequence[str] = (),
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    effectors: Sequence[str] | None = None,
+    shapley: bool = True,
+    with_seed_claim: bool = True,
+) -> dict[str, Any]:
+    """The report as plain data (the JSON of ``bbs report``). ``start_ns``/``end_ns`` are
+    absolute log times; the live policy comes first, then ``policies`` (deduplicated)."""
+    live = log.config.policy
+    pols = list(dict.fromkeys([live, *policies]))
+    resolved = {p: get_policy(p) for p in pols}  # unknown policy: PolicyError, before any work
+    window = resolve_window(log, start_ns, end_ns)
+    prep = prepare(log, effectors=list(effectors) if effectors else None)
+    rows: list[dict[str, Any]] = []
+    eff_rows: list[dict[str, Any]] = []
+    notes: list[str] = []
+    live_results = {}
+    for eff in prep.specs:
+        for p in pols:
+            ei = analyze_effector(log, prep, eff, resolved[p], shapley=shapley)
+            if ei.shapley_note:
+                notes.append(ei.shapley_note)
+            rows += rows_for(ei, log, window)
+            eff_rows.append(es.effector_stats(ei, prep.slot_table(eff), window))
+            if p == live:
+                live_results[eff] = ei
+    leg_list, leg_note = legs(log, window)
+    start0 = int(log.start_ns)
+    return {
+        "log": getattr(log, "path", None),
+        "live_policy": live,
+        "policies": pols,
+        "window": {
+            "start_s": (window.start_ns - start0) / NS,
+            "end_s": (window.end_ns - start0) / NS,
+            "duration_s": window.duration_s,
+            "start_ns": window.start_ns,
+            "end_ns": window.end_ns,
+        },
+        "max_shapley_behaviors": MAX_SHAPLEY,
+        "rows": rows,
+        "effectors": eff_rows,
+        "mission": mission(log),
+        "legs": leg_rows(live_results, leg_list, start0),
+        "legs_source": leg_note,
+        "seed_claim": seed_claim(log, prep, window) if with_seed_claim else None,
+        "recovered": bool(getattr(log, "recovered", False)),
+        "notes": notes,
+    }

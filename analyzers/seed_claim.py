@@ -1,0 +1,159 @@
+"""The seed's claim, measured: vote rate against influence under three live-set rules.
+
+The seed names two problems of fusing votes without lifetimes, and claims that votes with a
+lifetime (kept by the effector, one per behavior) remove them:
+
+1. *fast behaviors bias the output because they vote more often*: without supersede every
+   live vote counts, so a behavior's priority is multiplied by how many of its votes are live
+   at once (``votes_per_tick``, about rate x lifetime) under ``weighted_accumulate``, and by
+   how many arrived since the previous tick under ``consume_once``;
+2. *a behavior slower than the effector takes part only sporadically*: under
+   ``consume_once`` (each vote counts at one tick) its ``presence`` is at most its vote rate
+   over the effector's rate.
+
+Under ``weighted`` with supersede each behavior counts exactly one vote, for its whole
+lifetime. This module computes presence, weight share and votes per tick of every behavior
+under the three, side by side with the behaviors' rates, on the log's own votes and ticks
+(the same live-set rules as the policies; ``weighted`` always with supersede here).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from bbs_replay.replay import Prepared
+
+from .influence import NS, Window, vote_stats
+from .ticks import tick_weights
+
+POLICIES = ("consume_once", "weighted_accumulate", "weighted")
+ROW_KEYS = ("effector", "behavior", "policy", "rate_hz", "effector_rate_hz", "vote_rate_hz",
+            "mean_lifetime_s", "presence", "weight_share", "votes_per_tick",
+            "share_vs_weighted")  # fmt: skip
+
+
+def _rates(log: Any) -> dict[str, float]:
+    out = {}
+    for c in log.config.agent.get("components", []):
+        p = c.get("period_ns")
+        if isinstance(p, int | float) and p > 0:
+            out[str(c["name"])] = NS / float(p)
+    return out
+
+
+def spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
+    """Spearman rank correlation (average ranks on ties); None with < 3 points or no spread."""
+    if len(x) < 3:
+        return None
+
+    def ranks(v: Sequence[float]) -> np.ndarray:
+        a = np.asarray(v, dtype=np.float64)
+        order = np.argsort(a, kind="stable")
+        r = np.empty(len(a))
+        r[order] = np.arange(len(a), dtype=np.float64)
+        for val in np.unique(a):  # average ranks of ties
+            m = a == val
+            r[m] = r[m].mean()
+        return r
+
+    rx, ry = ranks(x), ranks(y)
+    if rx.std() == 0 or ry.std() == 0:
+        return None
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def seed_claim(log: Any, prep: Prepared, window: Window) -> dict[str, Any]:
+    """``{"rows": [...], "summary": [...], "findings": [...]}`` (``docs/analyzers.md``)."""
+    rates = _rates(log)
+    prep_w = dataclasses.replace(prep, supersede=True)
+    rows: list[dict[str, Any]] = []
+    summary: list[dict[str, Any]] = []
+    findings: list[str] = []
+    for eff in prep.specs:
+        stats = vote_stats(log, eff, window)
+        eff_rate = rates.get(eff)
+        per: dict[str, dict[str, dict[str, float | None]]] = {}
+        idle: dict[str, float] = {}
+        for pol in POLICIES:
+            tw = tick_weights(prep_w if pol == "weighted" else prep, eff, pol, outputs=False)
+            sel = window.mask(tw.ticks)
+            n = max(int(sel.sum()), 1)
+            pres = tw.live[:, sel].sum(axis=1) / n
+            share = tw.weight[:, sel].sum(axis=1) / n
+            cnt = tw.count[:, sel].sum(axis=1)
+            npres = tw.live[:, sel].sum(axis=1)
+            idle[pol] = float((tw.count[:, sel].sum(axis=0) == 0).mean()) if sel.any() else 0.0
+            per[pol] = {
+                b: {"presence": float(pres[j]), "weight_share": float(share[j]),
+                    "votes_per_tick": float(cnt[j] / npres[j]) if npres[j] else None}
+                for j, b in enumerate(tw.behaviors)
+            }  # fmt: skip
+        behaviors = list(per["weighted"])
+        for b in behaviors:
+            vs = stats.get(b, {})
+            for pol in POLICIES:
+                m = per[pol].get(b, {"presence": 0.0, "weight_share": 0.0, "votes_per_tick": None})
+                ref = per["weighted"][b]["weight_share"]
+                rows.append({
+                    "effector": eff, "behavior": b, "policy": pol,
+                    "rate_hz": rates.get(b), "effector_rate_hz": eff_rate,
+                    "vote_rate_hz": int(vs.get("votes", 0)) / window.duration_s,
+                    "mean_lifetime_s": vs.get("mean_lifetime_s"),
+                    "presence": m["presence"], "weight_share": m["weight_share"],
+                    "votes_per_tick": m["votes_per_tick"],
+                    "share_vs_weighted": (m["weight_share"] / ref  # type: ignore[operator]
+                                          if ref else None),
+                })  # fmt: skip
+        voted = [b for b in behaviors if stats.get(b, {}).get("votes", 0)]
+        slow = [b for b in voted if eff_rate and rates.get(b, np.inf) < eff_rate]
+        for pol in POLICIES:
+            vpt = [per[pol][b]["votes_per_tick"] for b in voted if per[pol].get(b)]
+            vpt_f = [v for v in vpt if v is not None]
+            pres_slow = [float(per[pol][b]["presence"] or 0.0) for b in slow if per[pol].get(b)]
+            summary.append({
+                "effector": eff,
+                "policy": pol,
+                "idle_frac": idle[pol],
+                "slow_behaviors": slow,
+                "slow_presence": float(np.mean(pres_slow)) if pres_slow else None,
+                "max_votes_per_tick": max(vpt_f) if vpt_f else None,
+                "rate_presence_corr": spearman(
+                    [int(stats[b]["votes"]) / window.duration_s for b in voted],
+                    [float(per[pol][b]["presence"] or 0.0) for b in voted]),
+            })  # fmt: skip
+        findings += _findings(eff, eff_rate, slow, voted, per, idle)
+    return {"rows": rows, "summary": summary, "findings": findings}
+
+
+def _findings(
+    eff: str,
+    eff_rate: float | None,
+    slow: list[str],
+    voted: list[str],
+    per: dict[str, dict[str, dict[str, float | None]]],
+    idle: dict[str, float],
+) -> list[str]:
+    out = []
+    if slow:
+        co = np.mean([per["consume_once"][b]["presence"] or 0.0 for b in slow])
+        wt = np.mean([per["weighted"][b]["presence"] or 0.0 for b in slow])
+        rate = f" ({eff_rate:g} Hz)" if eff_rate else ""
+        out.append(
+            f"{eff}: the {len(slow)} behaviors slower than the effector{rate} are present at "
+            f"{100 * co:.1f}% of ticks under consume_once, {100 * wt:.1f}% under weighted "
+            f"(lifetimes + supersede); idle ticks {100 * idle['consume_once']:.1f}% vs "
+            f"{100 * idle['weighted']:.1f}%"
+        )
+    acc = [(per["weighted_accumulate"][b]["votes_per_tick"] or 0.0, b) for b in voted]
+    if acc:
+        k, b = max(acc)
+        out.append(
+            f"{eff}: without supersede (weighted_accumulate) {b} counts {k:.2f} votes per tick "
+            f"on average, so its priority counts {k:.2f} times; with supersede every behavior "
+            "counts exactly 1"
+        )
+    return out

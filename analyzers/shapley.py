@@ -1,0 +1,140 @@
+"""Leave-one-out effects and exact Shapley values of an effector's output.
+
+The game at each tick: the players are the behaviors that voted on the effector, and
+``v(S)`` is the output re-fused as if only the behaviors in ``S`` had voted (same ticks, same
+idle rule and clamp; ``v(∅)`` is the idle output). The Shapley value of behavior ``b`` is
+
+    phi_b = sum over S ∌ b of |S|! (n - |S| - 1)! / n! * (v(S ∪ {b}) - v(S))
+
+and the values add up to ``v(all) - v(∅)`` at every tick. With ``n`` behaviors that takes
+``2^n`` coalitions per tick, so exact values are computed for at most :data:`MAX_SHAPLEY`
+behaviors per effector.
+
+For ``weighted`` with supersede (one slot per behavior) all coalitions are fused at once,
+vectorized over coalitions and ticks: the sums of Equation 1 become matrix products of the
+(coalitions x behaviors) membership matrix with the slot table, in blocks of ticks. (These
+sums are not in the replayer's bit-exact order; they agree with it to rounding, about 1e-15.)
+For other policies each coalition is one replay with the other behaviors' votes dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bbs_replay.replay import EffectorSpec, Prepared, SlotTable, WhatIf, fuse_slots, replay_log
+
+#: the most behaviors per effector for which exact Shapley values are computed (2^n coalitions)
+MAX_SHAPLEY = 10
+#: generic (per-coalition replay) Shapley only below this many vote-replays (votes x 2^n)
+GENERIC_BUDGET = 4_000_000
+_BLOCK_CELLS = 1 << 21
+
+
+def coalitions(nb: int) -> np.ndarray:
+    """The (2^nb, nb) membership matrix: row ``k`` holds behavior ``j`` iff bit ``j`` of k."""
+    k = np.arange(1 << nb, dtype=np.int64)
+    return ((k[:, None] >> np.arange(nb)) & 1).astype(bool)
+
+
+def shapley_matrix(nb: int) -> np.ndarray:
+    """``C`` (nb, 2^nb) with ``phi = C @ v``: ``C[b, S] = w(|S|-1)`` if ``b in S`` else
+    ``-w(|S|)``, ``w(s) = s! (nb-s-1)! / nb!``."""
+    m = coalitions(nb)
+    size = m.sum(axis=1)
+    w = np.array([math.factorial(s) * math.factorial(nb - s - 1) / math.factorial(nb)
+                  for s in range(nb)] + [0.0])  # fmt: skip
+    c: np.ndarray = np.where(m.T, w[np.maximum(size - 1, 0)][None, :], -w[size][None, :])
+    return c
+
+
+def loo_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndarray:
+    """``|v(all) - v(all without b)|`` per behavior and tick (``fuse_slots`` with masks)."""
+    nb = len(table.behaviors)
+    full = fuse_slots(table, spec, p_max).value
+    out = np.zeros((nb, len(table.ticks)))
+    for j in range(nb):
+        mask = np.ones(nb, dtype=bool)
+        mask[j] = False
+        out[j] = np.abs(full - fuse_slots(table, spec, p_max, include=mask).value)
+    return out
+
+
+def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndarray:
+    """Exact Shapley values (nb, n) of the ``weighted`` output over a slot table."""
+    nb, n = table.live.shape
+    if nb == 0:
+        return np.zeros((0, n))
+    mem = coalitions(nb)
+    mf = mem.astype(np.float64)
+    c = shapley_matrix(nb)
+    k = mem.shape[0]
+    block = max(1, _BLOCK_CELLS // k)
+    lo, hi = spec.lo, spec.hi
+    first = _clip(spec.idle.value, lo, hi)
+    held = np.full(k, first)  # hold rule: each coalition's last non-idle output so far
+    phi = np.zeros((nb, n))
+    for a in range(0, n, block):
+        b = min(n, a + block)
+        live = table.live[:, a:b]
+        pri = table.priority[:, a:b]
+        val = table.value[:, a:b]
+        pos = live & (pri > 0.0)
+        pw = np.where(pos, pri, 0.0)
+        num = mf @ (pw * val)
+        den = mf @ pw
+        cnt = mf @ live.astype(np.float64)
+        tot = mf @ np.where(live, val, 0.0)
+        # the override: the live p_max vote with the largest (arrival, seq) = vote row
+        okey = np.where(live & (pri == p_max), table.src[:, a:b], -1)
+        best = np.full((k, b - a), -1, dtype=np.int64)
+        bval = np.zeros((k, b - a))
+        for j in range(nb):
+            cand = np.where(mem[:, j, None], okey[j][None, :], -1)
+            upd = cand > best
+            best = np.where(upd, cand, best)
+            bval = np.where(upd, val[j][None, :], bval)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            raw = np.where(best >= 0, bval, np.where(den > 0.0, num / den, tot / cnt))
+        out = np.clip(raw, lo, hi)
+        idle = (cnt == 0.0) & (best < 0)
+        if spec.idle.rule == "fixed":
+            out = np.where(idle, first, out)
+        else:
+            idx = np.where(~idle, np.arange(b - a)[None, :], -1)
+            prev = np.maximum.accumulate(idx, axis=1)
+            fill = np.take_along_axis(out, np.maximum(prev, 0), axis=1)
+            fill = np.where(prev >= 0, fill, held[:, None])
+            out = np.where(idle, fill, out)
+            held = out[:, -1].copy()
+        phi[:, a:b] = c @ out
+    return phi
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def loo_generic(log: object, prep: Prepared, effector: str, policy: str, base: np.ndarray,
+                behaviors: list[str]) -> np.ndarray:  # fmt: skip
+    """``|v(all) - v(all without b)|`` by replaying with ``WhatIf(drop=(b,))``."""
+    out = np.zeros((len(behaviors), len(base)))
+    for j, b in enumerate(behaviors):
+        rep = replay_log(log, policy, WhatIf(drop=(b,)), effectors=[effector])[effector]
+        out[j] = np.abs(base - rep.value)
+    return out
+
+
+def shapley_generic(log: object, effector: str, policy: str, behaviors: list[str]) -> np.ndarray:
+    """Exact Shapley values by one replay per coalition (the others' votes dropped)."""
+    nb = len(behaviors)
+    mem = coalitions(nb)
+    values = []
+    for row in mem:
+        drop = tuple(b for b, keep in zip(behaviors, row.tolist(), strict=True) if not keep)
+        values.append(replay_log(log, policy, WhatIf(drop=drop), effectors=[effector])[
+            effector].value)  # fmt: skip
+    v = np.vstack(values)
+    phi: np.ndarray = shapley_matrix(nb) @ v
+    return phi
