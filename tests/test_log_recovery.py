@@ -1,0 +1,118 @@
+"""A log whose writer died: its complete chunks are recovered, and it says so."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import polars as pl
+import pytest
+from click.testing import CliRunner
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
+from bbs_replay import MemorySink, seconds
+from bbs_replay.cli import main
+from recorders import synthetic
+from recorders.reader import load
+from recorders.recorder import McapRecorder
+from recorders.runlog import from_memory
+
+RECORDER = """
+import sys
+from bbs_replay import seconds
+from recorders import synthetic
+from recorders.recorder import McapRecorder
+rec = McapRecorder(sys.argv[1], chunk_size=32 * 1024, flush_interval_s=0.1)
+synthetic.agent(3, fast=2).run(seconds(100_000), seed=3, sinks=[rec])
+"""
+
+
+def complete_chunk_counts(path: Path) -> dict[int, int]:
+    """Messages per channel id in the complete chunks, read with mcap's own StreamReader."""
+    counts: dict[int, int] = {}
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Message):
+                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+        except Exception:  # the cut
+            pass
+    return counts
+
+
+def test_a_killed_recording_is_recovered(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", RECORDER, str(path)])
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            if path.exists() and path.stat().st_size > 400_000:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail("the recording did not grow")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+
+    result = CliRunner().invoke(main, ["info", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "RECOVERED" in result.output and "recovered" in result.output
+    data = json.loads(CliRunner().invoke(main, ["info", str(path), "--format", "json"]).stdout)
+    assert data["recovered"] and not data["whole"] and data["summary"] is None
+    expected = complete_chunk_counts(path)
+    assert data["messages"] == sum(expected.values()) > 1000
+    assert data["recovery_note"].startswith(f"recovered {data['chunks']} of ? chunks, ")
+
+    log = load(path)
+    assert log.recovered and "of ? chunks" in log.recovery_note
+    assert str(data["messages"]) in log.recovery_note
+    n_vote_output = log.votes.height + log.outputs.height
+    by_topic = {t["topic"]: t["messages"] for t in data["topics"]}
+    assert n_vote_output == sum(
+        n for t, n in by_topic.items() if t.startswith(("/bbs/votes/", "/bbs/effectors/"))
+    )
+    # what was recovered is exactly the start of the same (deterministic) run
+    end = int(log.votes["arrival_ns"].max())  # type: ignore[arg-type]
+    mem = MemorySink()
+    synthetic.agent(3, fast=2).run(end + 1, seed=3, sinks=[mem])
+    want = from_memory(mem).votes.head(log.votes.height)
+    assert log.votes.equals(want)
+
+
+@pytest.mark.parametrize("where", ["mid-chunk", "after-a-chunk"])
+def test_a_truncated_copy_reads_its_complete_chunks(tmp_path: Path, where: str) -> None:
+    whole = tmp_path / "whole.mcap"
+    mem = MemorySink()
+    synthetic.agent(4).run(seconds(30), seed=4, sinks=[mem, McapRecorder(whole, chunk_size=8192)])
+    data = whole.read_bytes()
+    from recorders.mcapscan import scan
+
+    s = scan(whole)
+    chunks = [(c.offset, c.length) for c in s.chunks]
+    s.close()
+    k = len(chunks) // 2
+    off, length = chunks[k]
+    cut = off + length // 2 if where == "mid-chunk" else off  # before chunk k's first byte
+    cut_path = tmp_path / "cut.mcap"
+    cut_path.write_bytes(data[:cut])
+    log = load(cut_path)
+    assert log.recovered
+    assert log.recovery_note.startswith(f"recovered {k} of ? chunks")
+    if where == "mid-chunk":
+        assert f"ends mid-chunk at byte {off}" in log.recovery_note
+    full = from_memory(mem)
+    assert log.votes.equals(full.votes.head(log.votes.height))
+    outs = full.outputs.head(log.outputs.height)
+    assert log.outputs.equals(outs)
+    assert log.outputs.height < full.outputs.height
+    assert log.mission is None
+    assert isinstance(log.events, pl.DataFrame)
+    assert os.path.getsize(cut_path) == cut
