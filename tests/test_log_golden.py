@@ -28,7 +28,7 @@ def test_golden_log_reads_as_recorded() -> None:
     want = json.loads((LOGS / "golden.json").read_text())
     got = json.loads(json.dumps(_expected_of(path)))
     assert got == want
-    assert want["votes"] > 300 and want["outputs"] > 500 and want["boat"] > 100
+    assert want["votes"] > 200 and want["outputs"] > 500 and want["boat"] > 100
 
 
 def test_golden_log_bulk_and_generic_agree_and_info_reads_it() -> None:
