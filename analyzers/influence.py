@@ -58,10 +58,17 @@ class Window:
 
 
 def log_window(log: Any) -> Window:
-    """The whole log: from its start to just after its last tick or arrival."""
+    """The whole log ``[start, end)``: ``end`` is the run's configured end (start +
+    ``duration_ns``) when the last tick or arrival lies within one longest component period
+    of it, else (a run that ended early, e.g. docked, or was interrupted) just after the last
+    tick or arrival."""
     start = int(log.start_ns)
-    end = max(int(log.end_ns) + 1, start + int(log.config.duration_ns))
-    return Window(start, end)
+    last = int(log.end_ns)
+    planned = start + int(log.config.duration_ns)
+    periods = [int(c.get("period_ns", 0)) for c in log.config.agent.get("components", [])]
+    if last < planned <= last + max(periods, default=0):
+        return Window(start, planned)
+    return Window(start, max(last + 1, start + 1))
 
 
 def resolve_window(log: Any, start_ns: int | None = None, end_ns: int | None = None) -> Window:
@@ -74,13 +81,13 @@ def resolve_window(log: Any, start_ns: int | None = None, end_ns: int | None = N
     def sec(t: int) -> str:
         return f"{(t - whole.start_ns) / NS:g} s"
 
-    if e <= s:
-        raise ConfigError(f"the window is empty: --end ({sec(e)}) must be after --start ({sec(s)})")
     if s >= whole.end_ns or e <= whole.start_ns:
         raise ConfigError(
             f"the window [{sec(s)}, {sec(e)}) lies outside the log, which spans "
             f"[0 s, {sec(whole.end_ns)})"
         )
+    if e <= s:
+        raise ConfigError(f"the window is empty: --end ({sec(e)}) must be after --start ({sec(s)})")
     w = Window(max(s, whole.start_ns), min(e, whole.end_ns))
     t = log.outputs["t_ns"].to_numpy()
     if not w.mask(t).any():

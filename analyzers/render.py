@@ -14,7 +14,10 @@ def _pct(x: Any) -> str:
 
 
 def _num(x: Any, fmt: str = ".3g") -> str:
-    return "-" if x is None else format(x, fmt)
+    if x is None:
+        return "-"
+    s = format(x, fmt)
+    return s[1:] if s.startswith("-") and float(s) == 0.0 else s  # no "-0.0000"
 
 
 _INFLUENCE_COLS: list[tuple[str, str, Callable[[Any], str]]] = [

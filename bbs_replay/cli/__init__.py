@@ -45,6 +45,7 @@ def _register() -> None:
         cmd_policies,
         cmd_record,
         cmd_replay,
+        cmd_report,
         cmd_view,
     )
 

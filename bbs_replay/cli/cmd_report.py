@@ -1,0 +1,81 @@
+"""``bbs report``: behavior influence per effector and behavior (``docs/analyzers.md``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from . import main
+from .output import dump_json, format_option, output_option, write_table
+from .params import parse_duration_ns
+
+
+@main.command("report")
+@click.argument("log_path", metavar="LOG.mcap", type=click.Path(path_type=Path))
+@click.option("--start", "start", metavar="S", default=None,
+              help="Window start, from the log's start (e.g. 30, 30s, 1.5min).")  # fmt: skip
+@click.option("--end", "end", metavar="S", default=None,
+              help="Window end (exclusive), from the log's start.")  # fmt: skip
+@click.option(
+    "--policy",
+    "policies",
+    multiple=True,
+    metavar="P",
+    help="Also re-fuse under policy P and report its influence table (repeatable).",
+)
+@click.option(
+    "--effector", "effectors", multiple=True, metavar="E", help="Only these effectors (repeatable)."
+)
+@click.option("--no-shapley", is_flag=True, default=False, help="Skip the Shapley values.")
+@format_option(("text", "markdown", "json", "csv", "parquet"))
+@output_option()
+def report_cmd(
+    log_path: Path,
+    start: str | None,
+    end: str | None,
+    policies: tuple[str, ...],
+    effectors: tuple[str, ...],
+    no_shapley: bool,
+    fmt: str,
+    output: Path | None,
+) -> None:
+    """Who steered: the influence of each behavior on each effector of LOG.mcap.
+
+    Per effector and behavior: presence, weight share, overrides, suppressed zero-priority
+    votes, leave-one-out effect, exact Shapley values, vote rate; per effector: disagreement,
+    chatter and fusion modes; the mission and its legs; and the seed's claim (vote rate
+    against influence without lifetimes, without supersede, and with both). CSV and Parquet
+    hold the influence rows.
+    """
+    from analyzers.render import render
+    from analyzers.report import build_report
+    from recorders.reader import load
+
+    start_off = None if start is None else parse_duration_ns(start, what="--start")
+    end_off = None if end is None else parse_duration_ns(end, what="--end")
+    if fmt == "parquet" and output is None:
+        raise click.UsageError("--format parquet needs -o FILE")
+    log = load(log_path)
+    t0 = int(log.start_ns)
+    rep = build_report(
+        log,
+        policies=list(policies),
+        start_ns=None if start_off is None else t0 + start_off,
+        end_ns=None if end_off is None else t0 + end_off,
+        effectors=list(dict.fromkeys(effectors)) or None,
+        shapley=not no_shapley,
+    )
+    rep["log"] = str(log_path)
+    if log.recovered:
+        click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
+    if fmt == "json":
+        dump_json(rep, output)
+    elif fmt in ("text", "markdown"):
+        text = render(rep, markdown=fmt == "markdown")
+        if output is None:
+            click.echo(text, nl=False)
+        else:
+            output.write_text(text)
+    else:
+        write_table(rep["rows"], fmt, output)
