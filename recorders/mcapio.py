@@ -10,8 +10,8 @@ indexes and summary offsets.
 
 Memory is bounded by ``chunk_size`` plus one chunk index per closed chunk. A chunk is closed
 when it exceeds ``chunk_size`` or when ``flush_interval_s`` of wall time has passed since the
-last close, and the stream is flushed after each chunk, so a writer that dies loses at most
-about that much.
+last close (checked every 16 messages), and the stream is flushed after each chunk, so a
+writer that dies loses at most about that much.
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ class ChunkedWriter:
         if compression == "zstd":
             import zstandard
 
-            self._compress = zstandard.ZstdCompressor(level=3).compress
+            self._compress = zstandard.ZstdCompressor(level=1).compress
         elif compression == "lz4":
             import lz4.frame  # type: ignore[import-untyped]
 
@@ -152,15 +152,16 @@ class ChunkedWriter:
         idx.append(log_time)
         idx.append(len(buf))
         buf += record
-        self._n_in_chunk += 1
-        if self._n_in_chunk == 1:
-            self._chunk_start = self._chunk_end = log_time
-        elif log_time > self._chunk_end:
+        n = self._n_in_chunk = self._n_in_chunk + 1
+        if log_time > self._chunk_end:
             self._chunk_end = log_time
+        if n == 1:
+            self._chunk_start = self._chunk_end = log_time
         elif log_time < self._chunk_start:
             self._chunk_start = log_time
+        # the wall clock is read every 16 messages only: it costs as much as the rest
         if len(buf) >= self.chunk_size or (
-            time.monotonic() - self._last_flush >= self.flush_interval_s
+            not n & 15 and time.monotonic() - self._last_flush >= self.flush_interval_s
         ):
             self.close_chunk()
 

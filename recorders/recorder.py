@@ -29,7 +29,7 @@ from bbs_replay.records import EffectorOutput, Event, Reading
 from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
 from bbs_replay.vote import Vote
 
-from .mcapio import MESSAGE_HEADER_SIZE, ChunkedWriter
+from .mcapio import ChunkedWriter
 from .runlog import RunConfig
 from .schemas import (
     EFFECTOR_OUTPUT,
@@ -97,8 +97,7 @@ class McapRecorder(BaseSink):
         self._schemas: SchemaSet | None = None
         self._schema_ids: dict[str, int] = {}
         self._vote_ch: dict[tuple[str, str], tuple[int, struct.Struct, bytes]] = {}
-        self._out_ch: dict[str, tuple[int, bytes]] = {}
-        self._winner: dict[str | None, bytes] = {None: b""}
+        self._out_ch: dict[tuple[str, str | None], tuple[int, struct.Struct, bytes, bytes]] = {}
         self._topic_ch: dict[str, int] = {}
         self._sensor_cls: dict[str, Any] = {}
         self._info: RunInfo | None = None
@@ -107,6 +106,8 @@ class McapRecorder(BaseSink):
         self.last_t_ns = 0
         self.start_ns: int | None = None
         self.summary: RunSummary | None = None
+        self._state: Any = None
+        self._pose: Any = None
 
     # -- context manager
     def __enter__(self) -> McapRecorder:
@@ -212,27 +213,25 @@ class McapRecorder(BaseSink):
         self.counts["votes"] += 1
         self.last_t_ns = t
 
-    _OUT_HEAD = struct.Struct("<BQHIQQBdBBBI")
-
     def output(self, output: EffectorOutput) -> None:
         w = self._w
         if w is None:
             return
-        ch = self._out_ch.get(output.effector)
+        key = (output.effector, output.winner)
+        ch = self._out_ch.get(key)
         if ch is None:
             cid = self._channel(f"/bbs/effectors/{output.effector}", EFFECTOR_OUTPUT)
-            ch = self._out_ch[output.effector] = (cid, _string_field(0x32, output.effector))
-        cid, eff = ch
-        winner = self._winner.get(output.winner)
-        if winner is None:
-            winner = self._winner[output.winner] = _string_field(0x22, output.winner or "")
+            winner = _string_field(0x22, output.winner) if output.winner else b""
+            eff = _string_field(0x32, output.effector)
+            st = struct.Struct(f"<BQHIQQBdBBBI{len(winner)}sBB{len(eff)}sBq")
+            ch = self._out_ch[key] = (cid, st, winner, eff)
+        cid, st, winner, eff = ch
         t = output.t_ns
-        tail = b"\x28" + (b"\x01" if output.clamped else b"\x00") + eff
-        n = MESSAGE_HEADER_SIZE - 9 + 16 + len(winner) + len(tail) + 9
-        head = self._OUT_HEAD.pack(
-            5, n, cid, 0, t, t, 0x09, output.value, 0x10, int(output.mode), 0x1D, output.n_live
-        )
-        w.add_record(cid, t, b"".join((head, winner, tail, b"\x39", struct.pack("<q", t))))
+        record = st.pack(
+            5, st.size - 9, cid, 0, t, t, 0x09, output.value, 0x10, output.mode, 0x1D,
+            output.n_live, winner, 0x28, output.clamped, eff, 0x39, t,
+        )  # fmt: skip
+        w.add_record(cid, t, record)
         self.counts["outputs"] += 1
         self.last_t_ns = t
 
@@ -247,7 +246,7 @@ class McapRecorder(BaseSink):
                 raise ConfigError(f"sensor {reading.sensor!r} is not in the run's agent")
             cls = self._sensor_cls[reading.sensor] = schemas.message_class(full)
             self._channel(f"/bbs/sensors/{reading.sensor}", full)
-        try:
+        try:  # upb builds and serializes faster than any pure-Python encoder
             data = cls(**reading.data).SerializeToString()
         except (TypeError, ValueError) as err:
             raise ConfigError(
@@ -275,26 +274,34 @@ class McapRecorder(BaseSink):
         if w is None or schemas is None:
             return
         boat = snapshot.get("boat")
+        movers = snapshot.get("movers") or ()
         if isinstance(boat, Mapping):
-            state = schemas.message_class(WORLD_STATE)(
-                t_ns=t_ns,
-                x=float(boat.get("x", 0.0)),
-                y=float(boat.get("y", 0.0)),
-                heading=float(boat.get("heading", 0.0)),
-                speed=float(boat.get("speed", 0.0)),
-                yaw_rate=float(boat.get("yaw_rate", 0.0)),
-                buoys_passed=int(snapshot.get("buoys_passed", 0)),
-                movers=[
-                    {"name": str(m.get("name", "")), "x": float(m.get("x", 0.0)),
-                     "y": float(m.get("y", 0.0)), "radius": float(m.get("radius", 0.0))}
-                    for m in snapshot.get("movers") or ()
-                ],
-            )  # fmt: skip
+            # message objects are kept and refilled: building them from dicts costs more
+            if self._state is None:
+                self._state = schemas.message_class(WORLD_STATE)()
+                self._pose = schemas.message_class(POSE_IN_FRAME)(frame_id=WORLD_FRAME)
+            st, pose = self._state, self._pose
+            x, y = float(boat.get("x", 0.0)), float(boat.get("y", 0.0))
+            heading = float(boat.get("heading", 0.0))
+            st.t_ns, st.x, st.y, st.heading = t_ns, x, y, heading
+            st.speed = float(boat.get("speed", 0.0))
+            st.yaw_rate = float(boat.get("yaw_rate", 0.0))
+            st.buoys_passed = int(snapshot.get("buoys_passed", 0))
+            del st.movers[:]
+            for m in movers:
+                st.movers.add(
+                    name=str(m.get("name", "")), x=float(m.get("x", 0.0)),
+                    y=float(m.get("y", 0.0)), radius=float(m.get("radius", 0.0)),
+                )  # fmt: skip
             cid = self._channel("/world/state", WORLD_STATE)
-            w.add_message(cid, t_ns, t_ns, state.SerializeToString())
-            pose = _pose_in_frame(schemas, t_ns, boat)
-            w.add_message(self._channel("/world/boat", POSE_IN_FRAME), t_ns, t_ns, pose)
-        movers = snapshot.get("movers")
+            w.add_message(cid, t_ns, t_ns, st.SerializeToString())
+            pose.timestamp.seconds, pose.timestamp.nanos = divmod(t_ns, 1_000_000_000)
+            pose.pose.position.x, pose.pose.position.y = x, y
+            pose.pose.orientation.z = math.sin(heading / 2)
+            pose.pose.orientation.w = math.cos(heading / 2)
+            w.add_message(
+                self._channel("/world/boat", POSE_IN_FRAME), t_ns, t_ns, pose.SerializeToString()
+            )
         if movers:
             scene = _movers_scene(schemas, t_ns, movers)
             w.add_message(self._channel("/world/scene", SCENE_UPDATE), t_ns, t_ns, scene)
@@ -343,23 +350,6 @@ def _dumps(obj: Any) -> str:
 
 def _stamp(t_ns: int) -> dict[str, int]:
     return {"seconds": t_ns // 1_000_000_000, "nanos": t_ns % 1_000_000_000}
-
-
-def _yaw(heading: float) -> dict[str, float]:
-    return {"x": 0.0, "y": 0.0, "z": math.sin(heading / 2), "w": math.cos(heading / 2)}
-
-
-def _pose_in_frame(schemas: SchemaSet, t_ns: int, boat: Mapping[str, Any]) -> bytes:
-    cls = schemas.message_class(POSE_IN_FRAME)
-    msg = cls(
-        timestamp=_stamp(t_ns),
-        frame_id=WORLD_FRAME,
-        pose={
-            "position": {"x": float(boat.get("x", 0.0)), "y": float(boat.get("y", 0.0))},
-            "orientation": _yaw(float(boat.get("heading", 0.0))),
-        },
-    )
-    return bytes(msg.SerializeToString())
 
 
 _COLORS = {

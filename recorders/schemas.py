@@ -475,10 +475,12 @@ class SchemaSet:
         for fd in [*foxglove_files(), bbs_file()]:
             self._add(fd)
         self.sensor_types: dict[str, str] = {}
+        self.sensor_fields: dict[str, dict[str, str]] = {}
         for name, fields in (sensors or {}).items():
             fd = sensor_file(name, fields)
             self._add(fd)
             self.sensor_types[name] = f"{SENSOR_PACKAGE}.{fd.message_type[0].name}"
+            self.sensor_fields[name] = dict(fields)
         self._classes: dict[str, Any] = {}
 
     def _add(self, fd: descriptor_pb2.FileDescriptorProto) -> None:
