@@ -29,7 +29,7 @@ from .shapley import (
     shapley_generic,
     shapley_slots,
 )
-from .ticks import TickWeights, resolve, tick_weights
+from .ticks import TickWeights, resolve, slot_table, tick_weights
 
 NS = 1_000_000_000
 
@@ -121,8 +121,8 @@ def analyze_effector(
     note: str | None = None
     phi: np.ndarray | None = None
     if batchable(pol, prep.supersede):
-        table = prep.slot_table(effector)
-        loo = loo_slots(table, spec, prep.p_max)
+        table = slot_table(prep, effector)
+        loo = loo_slots(table, spec, prep.p_max, tw.value)
         if shapley and nb <= max_shapley:
             phi = shapley_slots(table, spec, prep.p_max)
     else:
@@ -192,28 +192,36 @@ def rows_for(
     return rows
 
 
+_STATS: dict[str, Any] = {}
+
+
 def vote_stats(
     log: Any, effector: str, window: Window, votes: pl.DataFrame | None = None
 ) -> dict[str, dict[str, Any]]:
     """Per behavior: votes on ``effector`` arriving in the window, their mean lifetime (s)
-    and mean priority."""
+    and mean priority. (Computed for every effector at once, and kept for the latest
+    votes frame and window.)"""
     df = log.votes if votes is None else votes
-    agg = (
-        df.lazy()
-        .filter(
-            (pl.col("effector") == effector)
-            & (pl.col("arrival_ns") >= window.start_ns)
-            & (pl.col("arrival_ns") < window.end_ns)
+    key = (id(df), window)
+    if _STATS.get("key") != key:
+        arr = df["arrival_ns"].to_numpy()  # sorted by (arrival_ns, seq)
+        lo, hi = np.searchsorted(arr, [window.start_ns, window.end_ns], side="left")
+        agg = (
+            df.slice(int(lo), int(hi - lo))
+            .group_by(["effector", "behavior"])
+            .agg(
+                pl.len().alias("votes"),
+                (pl.col("lifetime_ns").mean() / NS).alias("mean_lifetime_s"),
+                pl.col("priority").mean().alias("mean_priority"),
+            )
         )
-        .group_by("behavior")
-        .agg(
-            pl.len().alias("votes"),
-            (pl.col("lifetime_ns").mean() / NS).alias("mean_lifetime_s"),
-            pl.col("priority").mean().alias("mean_priority"),
-        )
-        .collect()
-    )
-    return {r["behavior"]: r for r in agg.to_dicts()}
+        table: dict[str, dict[str, dict[str, Any]]] = {}
+        for r in agg.to_dicts():
+            table.setdefault(r["effector"], {})[r["behavior"]] = r
+        _STATS.clear()
+        _STATS.update(key=key, frame=df, table=table)
+    out: dict[str, dict[str, Any]] = _STATS["table"].get(effector, {})
+    return out
 
 
 def event_counts(log: Any, window: Window) -> dict[str, dict[str, int]]:

@@ -18,6 +18,7 @@ from .influence import NS, analyze_effector, resolve_window, rows_for
 from .mission import leg_rows, legs, mission
 from .seed_claim import seed_claim
 from .shapley import MAX_SHAPLEY
+from .ticks import slot_table
 
 
 def build_report(
@@ -47,9 +48,10 @@ def build_report(
             if ei.shapley_note:
                 notes.append(ei.shapley_note)
             rows += rows_for(ei, log, window)
-            eff_rows.append(es.effector_stats(ei, prep.slot_table(eff), window))
+            eff_rows.append(es.effector_stats(ei, slot_table(prep, eff), window))
             if p == live:
                 live_results[eff] = ei
+    known = {(e, r.tw.policy): r.tw for e, r in live_results.items() if prep.supersede}
     leg_list, leg_note = legs(log, window)
     start0 = int(log.start_ns)
     return {
@@ -69,7 +71,7 @@ def build_report(
         "mission": mission(log),
         "legs": leg_rows(live_results, leg_list, start0),
         "legs_source": leg_note,
-        "seed_claim": seed_claim(log, prep, window) if with_seed_claim else None,
+        "seed_claim": seed_claim(log, prep, window, known) if with_seed_claim else None,
         "recovered": bool(getattr(log, "recovered", False)),
         "notes": notes,
     }

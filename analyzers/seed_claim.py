@@ -20,7 +20,7 @@ under the three, side by side with the behaviors' rates, on the log's own votes 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,7 @@ import numpy as np
 from bbs_replay.replay import Prepared
 
 from .influence import NS, Window, vote_stats
-from .ticks import tick_weights
+from .ticks import TickWeights, tick_weights
 
 POLICIES = ("consume_once", "weighted_accumulate", "weighted")
 ROW_KEYS = ("effector", "behavior", "policy", "rate_hz", "effector_rate_hz", "vote_rate_hz",
@@ -66,8 +66,16 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
     return float(np.corrcoef(rx, ry)[0, 1])
 
 
-def seed_claim(log: Any, prep: Prepared, window: Window) -> dict[str, Any]:
-    """``{"rows": [...], "summary": [...], "findings": [...]}`` (``docs/analyzers.md``)."""
+def seed_claim(
+    log: Any,
+    prep: Prepared,
+    window: Window,
+    known: Mapping[tuple[str, str], TickWeights] | None = None,
+) -> dict[str, Any]:
+    """``{"rows": [...], "summary": [...], "findings": [...]}`` (``docs/analyzers.md``).
+    ``known`` may hold tick weights already computed, by ``(effector, policy)`` (``weighted``
+    ones only if computed with supersede)."""
+    known = known or {}
     rates = _rates(log)
     prep_w = dataclasses.replace(prep, supersede=True)
     rows: list[dict[str, Any]] = []
@@ -79,7 +87,9 @@ def seed_claim(log: Any, prep: Prepared, window: Window) -> dict[str, Any]:
         per: dict[str, dict[str, dict[str, float | None]]] = {}
         idle: dict[str, float] = {}
         for pol in POLICIES:
-            tw = tick_weights(prep_w if pol == "weighted" else prep, eff, pol, outputs=False)
+            tw = known.get((eff, pol)) or tick_weights(
+                prep_w if pol == "weighted" else prep, eff, pol, outputs=False
+            )
             sel = window.mask(tw.ticks)
             n = max(int(sel.sum()), 1)
             pres = tw.live[:, sel].sum(axis=1) / n

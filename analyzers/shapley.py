@@ -49,10 +49,14 @@ def shapley_matrix(nb: int) -> np.ndarray:
     return c
 
 
-def loo_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndarray:
-    """``|v(all) - v(all without b)|`` per behavior and tick (``fuse_slots`` with masks)."""
+def loo_slots(
+    table: SlotTable, spec: EffectorSpec, p_max: float, full: np.ndarray | None = None
+) -> np.ndarray:
+    """``|v(all) - v(all without b)|`` per behavior and tick (``fuse_slots`` with masks);
+    ``full`` is ``v(all)`` if already fused."""
     nb = len(table.behaviors)
-    full = fuse_slots(table, spec, p_max).value
+    if full is None:
+        full = fuse_slots(table, spec, p_max).value
     out = np.zeros((nb, len(table.ticks)))
     for j in range(nb):
         mask = np.ones(nb, dtype=bool)
@@ -86,27 +90,36 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
         den = mf @ pw
         cnt = mf @ live.astype(np.float64)
         tot = mf @ np.where(live, val, 0.0)
-        # the override: the live p_max vote with the largest (arrival, seq) = vote row
-        okey = np.where(live & (pri == p_max), table.src[:, a:b], -1)
-        best = np.full((k, b - a), -1, dtype=np.int64)
-        bval = np.zeros((k, b - a))
-        for j in range(nb):
-            cand = np.where(mem[:, j, None], okey[j][None, :], -1)
-            upd = cand > best
-            best = np.where(upd, cand, best)
-            bval = np.where(upd, val[j][None, :], bval)
         with np.errstate(invalid="ignore", divide="ignore"):
-            raw = np.where(best >= 0, bval, np.where(den > 0.0, num / den, tot / cnt))
+            raw = np.where(den > 0.0, num / den, tot / cnt)
+        # the override: the live p_max vote with the largest (arrival, seq), which is the
+        # largest vote row; only the ticks where some p_max vote is live need it
+        over = live & (pri == p_max)
+        hit = np.flatnonzero(over.any(axis=0))
+        if hit.size:
+            okey = np.where(over[:, hit], table.src[:, a:b][:, hit], -1)
+            vh = val[:, hit]
+            best = np.full((k, hit.size), -1, dtype=np.int64)
+            bval = raw[:, hit]
+            for j in range(nb):
+                upd = mem[:, j, None] & (okey[j][None, :] > best)
+                best = np.where(upd, okey[j][None, :], best)
+                bval = np.where(upd, vh[j][None, :], bval)
+            raw[:, hit] = bval
         out = np.clip(raw, lo, hi)
-        idle = (cnt == 0.0) & (best < 0)
+        idle = cnt == 0.0  # (an override needs a live vote)
         if spec.idle.rule == "fixed":
-            out = np.where(idle, first, out)
+            out[idle] = first
         else:
-            idx = np.where(~idle, np.arange(b - a)[None, :], -1)
-            prev = np.maximum.accumulate(idx, axis=1)
-            fill = np.take_along_axis(out, np.maximum(prev, 0), axis=1)
-            fill = np.where(prev >= 0, fill, held[:, None])
-            out = np.where(idle, fill, out)
+            for kk in np.flatnonzero(idle.any(axis=1)).tolist():
+                row, gaps = out[kk], idle[kk]
+                where_idle = np.flatnonzero(gaps)
+                if where_idle.size == b - a:
+                    row[:] = held[kk]
+                    continue
+                busy = np.flatnonzero(~gaps)
+                prev = np.searchsorted(busy, where_idle) - 1
+                row[where_idle] = np.where(prev >= 0, row[busy[np.maximum(prev, 0)]], held[kk])
             held = out[:, -1].copy()
         phi[:, a:b] = c @ out
     return phi

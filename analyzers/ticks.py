@@ -26,7 +26,7 @@ import numpy as np
 from bbs_replay.errors import PolicyError
 from bbs_replay.fusion import FuseContext, Fusion, LiveSet, Policy, finish, get_policy, run_policy
 from bbs_replay.records import Mode
-from bbs_replay.replay import Prepared, Replayed, batchable, fuse_slots
+from bbs_replay.replay import Prepared, Replayed, SlotTable, batchable, fuse_slots
 from bbs_replay.vote import Vote
 
 #: policies whose fusion is Equation 1 itself (over their own live set)
@@ -96,6 +96,25 @@ def tick_weights(
     return _generic(prep, effector, pol)
 
 
+_TABLES: dict[str, object] = {}
+
+
+def slot_table(prep: Prepared, effector: str) -> SlotTable:
+    """``prep.slot_table(effector)``, kept for the latest prepared log (several analyses use
+    the same table; it depends on the votes, groups and ticks only)."""
+    key = (id(prep.arrays), id(prep.groups), id(prep.ticks))
+    if _TABLES.get("key") != key:
+        _TABLES.clear()
+        _TABLES["key"] = key
+        _TABLES["refs"] = (prep.arrays, prep.groups, prep.ticks)  # keep the ids alive
+    tables = _TABLES.setdefault("tables", {})
+    assert isinstance(tables, dict)
+    if effector not in tables:
+        tables[effector] = prep.slot_table(effector)
+    table: SlotTable = tables[effector]
+    return table
+
+
 def behaviors_of(prep: Prepared, effector: str) -> list[str]:
     return [prep.arrays.names[c] for c in prep.groups[effector]]
 
@@ -104,7 +123,7 @@ def behaviors_of(prep: Prepared, effector: str) -> list[str]:
 
 
 def _slots(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
-    table = prep.slot_table(effector)
+    table = slot_table(prep, effector)
     rep = fuse_slots(table, prep.specs[effector], prep.p_max, name=pol.name)
     live, pri = table.live, table.priority
     nb, n = live.shape
