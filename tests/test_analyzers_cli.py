@@ -106,3 +106,15 @@ def test_user_mistakes_give_one_clear_line(mcap: Path, args: list[str], message:
 def test_missing_file(tmp_path: Path) -> None:
     code, _, err = run("report", str(tmp_path / "none.mcap"))
     assert code != 0 and "none.mcap" in err and "Traceback" not in err
+
+
+def test_json_keys_are_documented(mcap: Path) -> None:
+    doc = (Path(__file__).parents[1] / "docs" / "json-outputs.md").read_text()
+    section = doc.split("## bbs report", 1)[1].split("\n## ", 1)[0]
+    code, out, _ = run("report", str(mcap), "--format", "json")
+    assert code == 0
+    rep = json.loads(out)
+    keys = set(rep) | set(rep["rows"][0]) | set(rep["effectors"][0]) | set(rep["legs"][0])
+    keys |= set(rep["seed_claim"]["rows"][0]) | set(rep["seed_claim"]["summary"][0])
+    missing = sorted(k for k in keys if f"`{k}`" not in section)
+    assert not missing
