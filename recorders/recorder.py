@@ -62,6 +62,39 @@ def _string_field(tag: int, s: str) -> bytes:
     return bytes([tag]) + _varint(len(raw)) + raw
 
 
+def _len_field(tag: int, body: bytes) -> bytes:
+    return bytes([tag]) + _varint(len(body)) + body
+
+
+_U64 = (1 << 64) - 1
+_WS_HEAD = struct.Struct("<BqBdBdBdBdBd")  # WorldState fields 1-6
+_MOVER = struct.Struct("<BdBdBd")  # Mover x, y, radius
+_POINT = struct.Struct("<BdBdBd")  # foxglove.Vector3
+_QUAT = struct.Struct("<BdBdBdBd")  # foxglove.Quaternion
+_COLOR = struct.Struct("<BdBdBdBd")  # foxglove.Color
+_WORLD_ID = _string_field(0x12, "world")  # frame_id = 2
+_POSE_POS = bytes([0x0A, _POINT.size])  # Pose.position = 1
+_POSE_ORI = bytes([0x12, _QUAT.size])  # Pose.orientation = 2
+_MOVER_COLOR = _len_field(0x2A, _COLOR.pack(0x09, 0.8, 0x11, 0.3, 0x19, 0.6, 0x21, 1.0))
+
+
+def _stamp_bytes(t_ns: int) -> bytes:
+    """google.protobuf.Timestamp (seconds = 1, nanos = 2)."""
+    sec, nsec = divmod(t_ns, 1_000_000_000)
+    return b"\x08" + _varint(sec & _U64) + b"\x10" + _varint(nsec)
+
+
+def _cylinder(x: float, y: float, r: float) -> bytes:
+    """foxglove.CylinderPrimitive: a 1 m high disc of radius ``r`` standing at (x, y)."""
+    pose = _len_field(
+        0x0A,
+        _POSE_POS + _POINT.pack(0x09, x, 0x11, y, 0x19, 0.5)
+        + _POSE_ORI + _QUAT.pack(0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x21, 1.0),
+    )  # fmt: skip
+    size = _len_field(0x12, _POINT.pack(0x09, 2 * r, 0x11, 2 * r, 0x19, 1.0))
+    return pose + size + struct.pack("<BdBd", 0x19, 1.0, 0x21, 1.0) + _MOVER_COLOR
+
+
 class McapRecorder(BaseSink):
     """Record a run to ``path`` (or an open binary stream).
 
@@ -106,8 +139,6 @@ class McapRecorder(BaseSink):
         self.last_t_ns = 0
         self.start_ns: int | None = None
         self.summary: RunSummary | None = None
-        self._state: Any = None
-        self._pose: Any = None
 
     # -- context manager
     def __enter__(self) -> McapRecorder:
@@ -270,40 +301,47 @@ class McapRecorder(BaseSink):
         self.last_t_ns = event.t_ns
 
     def world(self, t_ns: int, snapshot: Mapping[str, Any]) -> None:
-        w, schemas = self._w, self._schemas
-        if w is None or schemas is None:
+        """Ground truth: ``/world/state`` (everything, exact), ``/world/boat`` (a Foxglove
+        pose) and ``/world/scene`` (the moving obstacles). Encoded by hand: these fixed
+        messages cost several times more through protobuf objects."""
+        w = self._w
+        if w is None:
             return
         boat = snapshot.get("boat")
         movers = snapshot.get("movers") or ()
+        try:
+            mv = [
+                (str(m.get("name", "")), float(m.get("x", 0.0)), float(m.get("y", 0.0)),
+                 float(m.get("radius", 0.0)))
+                for m in movers
+            ]  # fmt: skip
+        except (TypeError, ValueError, AttributeError) as err:
+            raise ConfigError(f"world snapshot: malformed movers: {err}") from err
         if isinstance(boat, Mapping):
-            # message objects are kept and refilled: building them from dicts costs more
-            if self._state is None:
-                self._state = schemas.message_class(WORLD_STATE)()
-                self._pose = schemas.message_class(POSE_IN_FRAME)(frame_id=WORLD_FRAME)
-            st, pose = self._state, self._pose
             x, y = float(boat.get("x", 0.0)), float(boat.get("y", 0.0))
             heading = float(boat.get("heading", 0.0))
-            st.t_ns, st.x, st.y, st.heading = t_ns, x, y, heading
-            st.speed = float(boat.get("speed", 0.0))
-            st.yaw_rate = float(boat.get("yaw_rate", 0.0))
-            st.buoys_passed = int(snapshot.get("buoys_passed", 0))
-            del st.movers[:]
-            for m in movers:
-                st.movers.add(
-                    name=str(m.get("name", "")), x=float(m.get("x", 0.0)),
-                    y=float(m.get("y", 0.0)), radius=float(m.get("radius", 0.0)),
-                )  # fmt: skip
-            cid = self._channel("/world/state", WORLD_STATE)
-            w.add_message(cid, t_ns, t_ns, st.SerializeToString())
-            pose.timestamp.seconds, pose.timestamp.nanos = divmod(t_ns, 1_000_000_000)
-            pose.pose.position.x, pose.pose.position.y = x, y
-            pose.pose.orientation.z = math.sin(heading / 2)
-            pose.pose.orientation.w = math.cos(heading / 2)
-            w.add_message(
-                self._channel("/world/boat", POSE_IN_FRAME), t_ns, t_ns, pose.SerializeToString()
-            )
-        if movers:
-            scene = _movers_scene(schemas, t_ns, movers)
+            state = _WS_HEAD.pack(
+                0x09, t_ns, 0x11, x, 0x19, y, 0x21, heading,
+                0x29, float(boat.get("speed", 0.0)), 0x31, float(boat.get("yaw_rate", 0.0)),
+            ) + b"\x38" + _varint(int(snapshot.get("buoys_passed", 0)) & _U64)  # fmt: skip
+            for name, mx, my, mr in mv:
+                body = _string_field(0x0A, name) + _MOVER.pack(0x11, mx, 0x19, my, 0x21, mr)
+                state += b"\x42" + _varint(len(body)) + body
+            w.add_message(self._channel("/world/state", WORLD_STATE), t_ns, t_ns, state)
+            pose = _len_field(0x0A, _stamp_bytes(t_ns)) + _WORLD_ID + _len_field(
+                0x1A,
+                _POSE_POS + _POINT.pack(0x09, x, 0x11, y, 0x19, 0.0)
+                + _POSE_ORI + _QUAT.pack(0x09, 0.0, 0x11, 0.0, 0x19, math.sin(heading / 2),
+                                         0x21, math.cos(heading / 2)),
+            )  # fmt: skip
+            w.add_message(self._channel("/world/boat", POSE_IN_FRAME), t_ns, t_ns, pose)
+        if mv:
+            stamp = _len_field(0x0A, _stamp_bytes(t_ns))
+            scene = b"".join(
+                _len_field(0x12, stamp + _WORLD_ID + _string_field(0x1A, f"obstacle/{name}")
+                           + _len_field(0x52, _cylinder(mx, my, mr)))
+                for name, mx, my, mr in mv
+            )  # fmt: skip
             w.add_message(self._channel("/world/scene", SCENE_UPDATE), t_ns, t_ns, scene)
         self.counts["world"] += 1
         self.last_t_ns = t_ns

@@ -239,3 +239,56 @@ def test_short_default_scenario_run_round_trips(tmp_path: Path) -> None:
     assert got.geometry == geometry
     assert got.mission == summary.mission
     assert got.config.scenario == scenario.text
+
+
+def test_hand_encoded_world_messages_equal_protobuf_built_ones(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    from bbs_replay.sinks import RunInfo
+    from recorders.schemas import POSE_IN_FRAME, SchemaSet
+
+    path = tmp_path / "w.mcap"
+    rec = McapRecorder(path)
+    rec.start(RunInfo("0", "weighted", 100.0, True, 0, seconds(1), {"components": []}))
+    snaps = []
+    for i in range(5):
+        t = 123_456_789 * i
+        snap = {
+            "boat": {"x": 1.5 * i, "y": -2.0, "heading": 0.3 * i - 0.6, "speed": 0.5,
+                     "yaw_rate": 0.01},
+            "movers": [{"name": "ferry", "x": 10.0 - i, "y": 3.0, "radius": 2.5},
+                       {"name": "barge", "x": 4.0, "y": 1.0 * i, "radius": 1.0}],
+            "buoys_passed": i,
+        }  # fmt: skip
+        snaps.append((t, snap))
+        rec.world(t, snap)
+    rec.finish(RunSummary())
+    schemas = SchemaSet()
+    pose_cls = schemas.message_class(POSE_IN_FRAME)
+    with open(path, "rb") as f:
+        got = [
+            (c.topic, m.log_time, d)
+            for _s, c, m, d in make_reader(f, decoder_factories=[DecoderFactory()])
+            .iter_decoded_messages(topics=["/world/boat", "/world/scene"])
+        ]  # fmt: skip
+    assert len(got) == 10
+    for t, snap in snaps:
+        b = snap["boat"]
+        pose = next(d for topic, lt, d in got if topic == "/world/boat" and lt == t)
+        want = pose_cls(
+            timestamp={"seconds": t // 10**9, "nanos": t % 10**9}, frame_id="world",
+            pose={"position": {"x": b["x"], "y": b["y"]},
+                  "orientation": {"z": math.sin(b["heading"] / 2),
+                                  "w": math.cos(b["heading"] / 2)}},
+        )  # fmt: skip
+        assert pose.SerializeToString(deterministic=True) == want.SerializeToString(
+            deterministic=True
+        )
+        scene = next(d for topic, lt, d in got if topic == "/world/scene" and lt == t)
+        assert [e.id for e in scene.entities] == ["obstacle/ferry", "obstacle/barge"]
+        for e, m in zip(scene.entities, snap["movers"], strict=True):
+            cyl = e.cylinders[0]
+            assert (cyl.pose.position.x, cyl.pose.position.y) == (m["x"], m["y"])
+            assert cyl.size.x == cyl.size.y == 2 * m["radius"]
+            assert e.frame_id == "world" and e.timestamp.nanos == t % 10**9
