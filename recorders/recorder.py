@@ -45,7 +45,12 @@ PROFILE = "bbs"
 WORLD_FRAME = "world"
 
 
+_SMALL = [bytes([i]) for i in range(128)]
+
+
 def _varint(n: int) -> bytes:
+    if n < 128:
+        return _SMALL[n]
     out = bytearray()
     while True:
         b = n & 0x7F
@@ -139,6 +144,7 @@ class McapRecorder(BaseSink):
         self.last_t_ns = 0
         self.start_ns: int | None = None
         self.summary: RunSummary | None = None
+        self._entity_ids: dict[str, bytes] = {}
 
     # -- context manager
     def __enter__(self) -> McapRecorder:
@@ -337,9 +343,11 @@ class McapRecorder(BaseSink):
             w.add_message(self._channel("/world/boat", POSE_IN_FRAME), t_ns, t_ns, pose)
         if mv:
             stamp = _len_field(0x0A, _stamp_bytes(t_ns))
+            ids = self._entity_ids
             scene = b"".join(
-                _len_field(0x12, stamp + _WORLD_ID + _string_field(0x1A, f"obstacle/{name}")
-                           + _len_field(0x52, _cylinder(mx, my, mr)))
+                _len_field(0x12, stamp + (ids.get(name) or ids.setdefault(
+                    name, _WORLD_ID + _string_field(0x1A, f"obstacle/{name}")))
+                    + _len_field(0x52, _cylinder(mx, my, mr)))
                 for name, mx, my, mr in mv
             )  # fmt: skip
             w.add_message(self._channel("/world/scene", SCENE_UPDATE), t_ns, t_ns, scene)
