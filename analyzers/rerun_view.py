@@ -69,8 +69,10 @@ def _set_time(rec: rr.RecordingStream, log: RunLog, t_ns: int) -> None:
 
 
 def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
-    """The layout: the canal map beside one plot per effector (votes, live and replayed
-    output), the fusion modes, priorities, behavior events and sensors in tabs."""
+    """The layout: the canal map across the top, one plot per effector below it (votes,
+    live and replayed output), then the fusion modes, priorities, behaviors on/off, events
+    and sensors in tabs. (Blueprint queries take no ``*`` inside a path in Rerun 0.41, so
+    the contents name each effector and behavior.)"""
     effectors = log.config.effector_names()
     plots: list[Any] = []
     for e in effectors:
@@ -85,29 +87,30 @@ def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
         rrb.TimeSeriesView(
             name="fusion mode",
             origin="/effectors",
-            contents=["$origin/*/mode", "$origin/*/override"],
+            contents=[f"$origin/{e}/{k}" for e in effectors for k in ("mode", "override")],
         ),
         rrb.TimeSeriesView(
-            name="priorities", origin="/effectors", contents=["$origin/*/priority/**"]
+            name="priorities",
+            origin="/effectors",
+            contents=[f"$origin/{e}/priority/**" for e in effectors],
         ),
         rrb.TimeSeriesView(
-            name="behaviors on/off", origin="/behaviors", contents=["$origin/*/enabled"]
+            name="behaviors on/off",
+            origin="/behaviors",
+            contents=[f"$origin/{b}/enabled" for b in log.config.behavior_names()],
         ),
         rrb.TextLogView(name="events", origin="/behaviors/events"),
         rrb.TimeSeriesView(name="sensors", origin="/sensors"),
     ]
-    left: Any = (
-        rrb.Spatial2DView(name="canal", origin="/map")
-        if log.geometry is not None or log.boat is not None
-        else rrb.TextLogView(name="events", origin="/behaviors/events")
-    )
+    has_map = log.geometry is not None or log.boat is not None
+    rows: list[Any] = []
+    if has_map:  # the canal is long and narrow: a full-width strip on top
+        rows.append(rrb.Spatial2DView(name="canal", origin="/map"))
+    rows.append(rrb.Horizontal(*plots) if len(plots) > 1 else plots[0])
+    rows.append(rrb.Tabs(*tabs))
     return rrb.Blueprint(
-        rrb.Horizontal(
-            left,
-            rrb.Vertical(*plots, rrb.Tabs(*tabs), row_shares=[2] * len(plots) + [2]),
-            column_shares=[2, 3],
-        ),
-        collapse_panels=False,
+        rrb.Vertical(*rows, row_shares=([1] if has_map else []) + [2, 1.5]),
+        collapse_panels=True,
     )
 
 
@@ -123,6 +126,9 @@ def write_rrd(
     ``policies`` adds each one's re-fused output beside the live one. Returns the entity
     paths written."""
     rec = rr.RecordingStream(application_id, recording_id=None, send_properties=True)
+    # only the run's own timeline: no wall-clock log_time / log_tick beside it
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
     bp = blueprint(log, policies)
     rec.save(str(path), default_blueprint=bp)
     if spawn:
@@ -282,7 +288,7 @@ def _effectors(
             t = out["t_ns"].to_numpy()
             rec.log(
                 f"{base}/output",
-                rr.SeriesLines(names="live output", colors=[(0, 0, 0)], widths=2.5),
+                rr.SeriesLines(names="live output", colors=[(250, 250, 250)], widths=2.5),
                 static=True,
             )
             _send(
@@ -400,9 +406,9 @@ def _sensors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
 def describe_layout() -> str:
     """One paragraph for the command's output."""
     return (
-        "left: the canal map (banks, buoys, rocks, dock, the boat's track and pose); "
-        "right: per effector the votes (points) and the fused output (line), then tabs "
-        "for fusion mode, priorities, behaviors on/off, events and sensors"
+        "top: the canal map (banks, buoys, rocks, dock, the boat's track and pose); "
+        "middle: per effector the votes (points) and the fused output (line); bottom: "
+        "tabs for fusion mode, priorities, behaviors on/off, events and sensors"
     )
 
 
