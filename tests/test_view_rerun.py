@@ -110,3 +110,35 @@ def test_view_refuses_a_bad_output_name_and_an_unknown_policy(sim_log: Path) -> 
     assert res.exit_code != 0 and "must end in .rrd" in res.output
     res = CliRunner().invoke(main, ["view", str(sim_log), "--policy", "nope"])
     assert res.exit_code != 0 and "unknown policy 'nope'" in res.output
+
+
+def test_every_blueprint_query_names_entities_that_exist(sim_log: Path, tmp_path: Path) -> None:
+    """Rerun 0.41 has no ``*`` inside a query path: each content expression, with its origin
+    substituted, must name an entity that was written (or be a ``/**`` subtree)."""
+    import rerun.blueprint as rrb
+
+    from analyzers.rerun_view import blueprint, write_rrd
+    from recorders.reader import load
+
+    log = load(sim_log)
+    written = {"/" + p for p in write_rrd(log, tmp_path / "q.rrd")}
+
+    def views(node: object) -> list[object]:
+        if isinstance(node, rrb.View):
+            return [node]
+        kids = getattr(node, "contents", None) or getattr(node, "root_container", None)
+        if kids is None:
+            return []
+        kids = kids if isinstance(kids, list | tuple) else [kids]
+        return [v for k in kids for v in views(k)]
+
+    found = views(blueprint(log))
+    assert len(found) >= 7
+    for view in found:
+        origin = str(view.origin)
+        contents = view.contents or ["$origin/**"]
+        for expr in [contents] if isinstance(contents, str) else contents:
+            path = str(expr).replace("$origin", origin)
+            assert "/*/" not in path, path
+            if not path.endswith("/**"):  # a subtree may be empty (no --policy: no replay/)
+                assert path in written, path
