@@ -97,7 +97,7 @@ def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
         rrb.TimeSeriesView(
             name="behaviors on/off",
             origin="/behaviors",
-            contents=[f"$origin/{b}/enabled" for b in log.config.behavior_names()],
+            contents=[f"$origin/{b}/enabled" for b in _switches(log)],
         ),
         rrb.TextLogView(name="events", origin="/behaviors/events"),
         rrb.TimeSeriesView(name="sensors", origin="/sensors"),
@@ -374,19 +374,24 @@ def _behaviors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
             rr.TextLog.columns(text=text, level=level),
             paths,
         )
-    start = log.config.start_ns
+    for b, (t, on) in _switches(log).items():
+        _send(rec, log, f"behaviors/{b}/enabled", t, rr.Scalars.columns(scalars=on), paths)
+
+
+def _switches(log: RunLog) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per behavior that was ever off: times and 1/0 of being on, from its start state and
+    its enabled/disabled events."""
+    ev = log.events.filter(pl.col("kind").is_in(["enabled", "disabled"]))
+    out = {}
     for comp in log.config.components("behavior"):
         b = str(comp["name"])
-        mine = ev.filter((pl.col("component") == b) & pl.col("kind").is_in(["enabled", "disabled"]))
-        t = np.concatenate([[start], mine["t_ns"].to_numpy()]).astype(np.int64)
-        on = np.concatenate(
-            [
-                [1.0 if comp.get("enabled", True) else 0.0],
-                (mine["kind"] == "enabled").to_numpy().astype(np.float64),
-            ]
-        )
-        if len(t) > 1 or on[0] == 0.0:
-            _send(rec, log, f"behaviors/{b}/enabled", t, rr.Scalars.columns(scalars=on), paths)
+        mine = ev.filter(pl.col("component") == b)
+        first = 1.0 if comp.get("enabled", True) else 0.0
+        if mine.height or first == 0.0:
+            t = np.concatenate([[log.config.start_ns], mine["t_ns"].to_numpy()]).astype(np.int64)
+            on = np.concatenate([[first], (mine["kind"] == "enabled").to_numpy().astype(float)])
+            out[b] = (t, on)
+    return out
 
 
 def _sensors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
