@@ -81,13 +81,18 @@ class _Null(BaseSink):
     pass
 
 
-def _best(fn: Any, repeats: int) -> float:
-    best = float("inf")
+def _best_pair(bare: Any, recorded: Any, repeats: int) -> tuple[float, float]:
+    """Best time of each, the two run alternately so that load from other jobs on the
+    machine hits both alike."""
+    b = r = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        bare()
+        b = min(b, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        recorded()
+        r = min(r, time.perf_counter() - t0)
+    return b, r
 
 
 def recording_share(repeats: int, tmp: Path) -> list[tuple[str, float, float, int]]:
@@ -99,8 +104,9 @@ def recording_share(repeats: int, tmp: Path) -> list[tuple[str, float, float, in
     mem = MemorySink()
     synth([mem])
     n_synth = len(mem.votes) + len(mem.outputs) + len(mem.readings) + len(mem.events)
-    bare = _best(lambda: synth([_Null()]), repeats)
-    rec = _best(lambda: synth([McapRecorder(tmp / "synth.mcap")]), repeats)
+    bare, rec = _best_pair(
+        lambda: synth([_Null()]), lambda: synth([McapRecorder(tmp / "synth.mcap")]), repeats
+    )
     rows.append(("synthetic agent, 60 s", bare, rec, n_synth))
     try:
         from bbs_replay.sim import build, load_scenario, simulate
@@ -112,8 +118,8 @@ def recording_share(repeats: int, tmp: Path) -> list[tuple[str, float, float, in
     simulate(scenario, sinks=[mem])
     n_sim = len(mem.votes) + len(mem.outputs) + len(mem.readings) + len(mem.events)
     n_sim += 3 * len(mem.worlds)
-    bare = _best(lambda: simulate(scenario, sinks=[_Null()]), repeats)
-    rec = _best(
+    bare, rec = _best_pair(
+        lambda: simulate(scenario, sinks=[_Null()]),
         lambda: simulate(scenario, sinks=[McapRecorder(tmp / "sim.mcap", geometry=geometry)]),
         repeats,
     )
@@ -125,7 +131,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--messages", type=int, default=1_200_000)
     ap.add_argument("--log", type=Path, default=None, help="reuse/keep the big log here")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=9)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

@@ -167,3 +167,17 @@ def test_record_interrupted_finishes_the_file_and_exits_130(
     assert f"{log.votes.height} votes" in result.output
     assert json.loads(run("info", str(out), "--format", "json").output)["interrupted"] is True
     assert issubclass(LogError, BBSError)
+
+
+def test_every_info_json_key_is_documented(tmp_path: Path) -> None:
+    doc = (Path(__file__).parents[1] / "docs" / "json-outputs.md").read_text()
+    section = doc.split("## bbs info", 1)[1].split("\n## ", 1)[0]
+    path = tmp_path / "run.mcap"
+    synthetic.agent(3).run(seconds(2), seed=3, sinks=[McapRecorder(path)])
+    data = json.loads(run("info", str(path), "--format", "json").output)
+    for key in data:
+        assert f"`{key}`" in section, key
+    for key in data["topics"][0]:
+        assert f"`{key}`" in section, key
+    for key in data["components"][0]:
+        assert f"`{key}`" in section, key
