@@ -12,7 +12,7 @@ behaviors per effector.
 
 For ``weighted`` with supersede (one slot per behavior) all coalitions are fused at once,
 vectorized over coalitions and ticks: the sums of Equation 1 become matrix products of the
-(coalitions x behaviors) membership matrix with the slot table, in blocks of ticks. (These
+slot table's rows summed over each coalition (built by doubling), in blocks of ticks. (These
 sums are not in the replayer's bit-exact order; they agree with it to rounding, about 1e-15.)
 For other policies each coalition is one replay with the other behaviors' votes dropped.
 """
@@ -29,7 +29,7 @@ from bbs_replay.replay import EffectorSpec, Prepared, SlotTable, WhatIf, fuse_sl
 MAX_SHAPLEY = 10
 #: generic (per-coalition replay) Shapley only below this many vote-replays (votes x 2^n)
 GENERIC_BUDGET = 4_000_000
-_BLOCK_CELLS = 1 << 21
+_BLOCK_CELLS = 1 << 17
 
 
 def coalitions(nb: int) -> np.ndarray:
@@ -65,15 +65,40 @@ def loo_slots(
     return out
 
 
+def _subset_sums(x: np.ndarray) -> np.ndarray:
+    """``out[k] = sum of x[j] over the bits j of k`` (2^nb, m), by doubling: the coalitions
+    with highest bit ``j`` are those below ``2^j`` plus ``x[j]``. No BLAS: on a busy machine
+    its threads cost more than these few additions."""
+    nb, m = x.shape
+    out = np.zeros((1 << nb, m))
+    for j in range(nb):
+        h = 1 << j
+        np.add(out[:h], x[j], out=out[h : 2 * h])
+    return out
+
+
+def _phi(out: np.ndarray, nb: int) -> np.ndarray:
+    """Shapley values (nb, m) from the coalition values ``out`` (2^nb, m)."""
+    m = out.shape[1]
+    w = np.array([math.factorial(s) * math.factorial(nb - s - 1) / math.factorial(nb)
+                  for s in range(nb)])  # fmt: skip
+    size = coalitions(nb).sum(axis=1)
+    phi = np.zeros((nb, m))
+    for j in range(nb):
+        h = 1 << j
+        v = out.reshape(-1, 2, h, m)  # axis 1: bit j clear / set
+        sz = size.reshape(-1, 2, h)[:, 0, :].reshape(-1)  # |S| of the coalitions without j
+        diff = (v[:, 1] - v[:, 0]).reshape(-1, m)
+        phi[j] = w[sz] @ diff
+    return phi
+
+
 def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndarray:
     """Exact Shapley values (nb, n) of the ``weighted`` output over a slot table."""
     nb, n = table.live.shape
     if nb == 0:
         return np.zeros((0, n))
-    mem = coalitions(nb)
-    mf = mem.astype(np.float64)
-    c = shapley_matrix(nb)
-    k = mem.shape[0]
+    k = 1 << nb
     block = max(1, _BLOCK_CELLS // k)
     lo, hi = spec.lo, spec.hi
     first = _clip(spec.idle.value, lo, hi)
@@ -84,12 +109,11 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
         live = table.live[:, a:b]
         pri = table.priority[:, a:b]
         val = table.value[:, a:b]
-        pos = live & (pri > 0.0)
-        pw = np.where(pos, pri, 0.0)
-        num = mf @ (pw * val)
-        den = mf @ pw
-        cnt = mf @ live.astype(np.float64)
-        tot = mf @ np.where(live, val, 0.0)
+        pw = np.where(live & (pri > 0.0), pri, 0.0)
+        num = _subset_sums(pw * val)
+        den = _subset_sums(pw)
+        cnt = _subset_sums(live.astype(np.float64))
+        tot = _subset_sums(np.where(live, val, 0.0))
         with np.errstate(invalid="ignore", divide="ignore"):
             raw = np.where(den > 0.0, num / den, tot / cnt)
         # the override: the live p_max vote with the largest (arrival, seq), which is the
@@ -100,12 +124,13 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
             okey = np.where(over[:, hit], table.src[:, a:b][:, hit], -1)
             vh = val[:, hit]
             best = np.full((k, hit.size), -1, dtype=np.int64)
-            bval = raw[:, hit]
-            for j in range(nb):
-                upd = mem[:, j, None] & (okey[j][None, :] > best)
-                best = np.where(upd, okey[j][None, :], best)
-                bval = np.where(upd, vh[j][None, :], bval)
-            raw[:, hit] = bval
+            bval = np.zeros((k, hit.size))
+            for j in range(nb):  # by doubling, as in _subset_sums
+                h = 1 << j
+                upd = okey[j][None, :] > best[:h]
+                best[h : 2 * h] = np.where(upd, okey[j][None, :], best[:h])
+                bval[h : 2 * h] = np.where(upd, vh[j][None, :], bval[:h])
+            raw[:, hit] = np.where(best >= 0, bval, raw[:, hit])
         out = np.clip(raw, lo, hi)
         idle = cnt == 0.0  # (an override needs a live vote)
         if spec.idle.rule == "fixed":
@@ -121,7 +146,7 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
                 prev = np.searchsorted(busy, where_idle) - 1
                 row[where_idle] = np.where(prev >= 0, row[busy[np.maximum(prev, 0)]], held[kk])
             held = out[:, -1].copy()
-        phi[:, a:b] = c @ out
+        phi[:, a:b] = _phi(out, nb)
     return phi
 
 
