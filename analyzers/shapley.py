@@ -11,8 +11,8 @@ and the values add up to ``v(all) - v(∅)`` at every tick. With ``n`` behaviors
 behaviors per effector.
 
 For ``weighted`` with supersede (one slot per behavior) all coalitions are fused at once,
-vectorized over coalitions and ticks: the sums of Equation 1 become matrix products of the
-slot table's rows summed over each coalition (built by doubling), in blocks of ticks. (These
+vectorized over coalitions and ticks: the sums of Equation 1 become the slot table's rows
+summed over each coalition (built by doubling), in blocks of ticks. (These
 sums are not in the replayer's bit-exact order; they agree with it to rounding, about 1e-15.)
 For other policies each coalition is one replay with the other behaviors' votes dropped.
 """
