@@ -7,6 +7,7 @@ The keys are documented in docs/json-outputs.md (``## bbs info``).
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -125,6 +126,11 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
             mission = {}
     elif "/world/state" in by_topic:
         mission = _last_buoys_passed(s)
+    if mission.get("buoys_total") is None and "bbs.world" in s.metadata:
+        # a recovered log: the buoys are still in the static geometry
+        with contextlib.suppress(KeyError, TypeError, ValueError):
+            geometry = json.loads(s.metadata["bbs.world"]["geometry"])
+            mission["buoys_total"] = len(geometry["buoys"])
     mission_out = {k: mission.get(k) for k in MISSION_KEYS}
     mission_out.update({k: v for k, v in mission.items() if k not in mission_out})
     span = info["duration_s"]

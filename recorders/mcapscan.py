@@ -184,7 +184,7 @@ def _walk(s: Scan) -> None:
             s.whole, s.cut_at, s.cut_in = False, pos, "unreadable record"
             break
         if end > size:
-            s.whole, s.cut_at, s.cut_in = False, pos, Opcode(opcode).name.lower()
+            s.whole, s.cut_at, s.cut_in = False, pos, Opcode(opcode).name.lower().replace("_", " ")
             break
         body = memoryview(d)[pos + 9 : end]
         if opcode == Opcode.SCHEMA:

@@ -116,3 +116,25 @@ def test_a_truncated_copy_reads_its_complete_chunks(tmp_path: Path, where: str) 
     assert log.mission is None
     assert isinstance(log.events, pl.DataFrame)
     assert os.path.getsize(cut_path) == cut
+
+
+def test_info_on_a_recovered_sim_log_still_reports_the_mission(tmp_path: Path) -> None:
+    sim = pytest.importorskip("bbs_replay.sim")
+    scenario = sim.load_scenario("default")
+    setup = sim.build(scenario)
+    whole = tmp_path / "sim.mcap"
+    rec = McapRecorder(whole, chunk_size=16_384, geometry=setup.world.geometry())
+    setup.agent.run(seconds(90), seed=setup.seed, sinks=[rec], world=setup.world,
+                    physics_period_ns=setup.physics_period_ns, scenario=scenario.text)  # fmt: skip
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    result = CliRunner().invoke(main, ["info", str(cut), "--format", "json"])
+    assert result.exit_code == 0
+    info = json.loads(result.stdout)
+    assert info["recovered"] and info["interrupted"] is None
+    log = load(cut)
+    assert log.boat is not None
+    assert info["mission"]["buoys_passed"] == int(log.boat["buoys_passed"][-1])
+    assert info["mission"]["buoys_total"] == len(setup.world.geometry()["buoys"])
+    assert info["mission"]["docked"] is None
