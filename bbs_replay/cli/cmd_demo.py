@@ -62,6 +62,8 @@ MISSION_HEADER = ["policy", "buoys", "collisions", "docked", "finish s", "min cl
 def demo_cmd(out_dir: Path, seed: int | None) -> None:
     """Record the built-in boat scenario, replay it under every built-in policy, re-simulate
     it under each, report who steered, and write the .mcap and a Rerun .rrd."""
+    from analyzers.render import render
+    from analyzers.report import build_report
     from analyzers.rerun_view import write_rrd
     from recorders.reader import load
 
@@ -106,7 +108,10 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
         table.append(mission_row(p, res.mission))
     click.echo(text_table(table, MISSION_HEADER))
 
-    click.secho("\n4. pictures", bold=True)
+    click.secho("\n4. who steered: the influence report (bbs report)", bold=True)
+    click.echo(render(build_report(log)).rstrip())
+
+    click.secho("\n5. pictures", bold=True)
     paths = write_rrd(log, rrd_path, policies=OVERLAY)
     click.echo(f"   {len(paths)} entities: the canal map, votes and outputs per effector, with")
     click.echo(f"   the outputs re-fused under {', '.join(OVERLAY)} overlaid")
