@@ -24,9 +24,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from bbs_replay.errors import PolicyError
-from bbs_replay.fusion import FuseContext, Fusion, LiveSet, Policy, finish, get_policy, run_policy
+from bbs_replay.fusion import Policy, get_policy
 from bbs_replay.records import Mode
-from bbs_replay.replay import Prepared, Replayed, SlotTable, batchable, fuse_slots
+from bbs_replay.replay import (
+    Prepared,
+    Replayed,
+    SlotTable,
+    batchable,
+    fuse_slots,
+    generic_ticks,
+)
 from bbs_replay.vote import Vote
 
 #: policies whose fusion is Equation 1 itself (over their own live set)
@@ -160,19 +167,19 @@ def _intervals(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
     groups = prep.groups[effector]
     behaviors = [a.names[c] for c in groups]
     nb, n = len(behaviors), len(ticks)
-    rows = np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
+    v = prep.votes_of(effector)
     code_to_row = {c: j for j, c in enumerate(groups)}
     lut = np.zeros(len(a.names), dtype=np.int64)
     for c, j in code_to_row.items():
         lut[c] = j
-    j_of = lut[a.behavior[rows]]
-    arr = a.arrival_ns[rows]
-    pri = a.priority[rows]
+    j_of = lut[v.behavior]
+    arr = v.arrival_ns
+    pri = v.priority
     s = np.searchsorted(ticks, arr, side="left")
     if pol.live_rule == "consume_once":
         f = np.minimum(s + 1, n)
     else:
-        f = np.searchsorted(ticks, arr + a.lifetime_ns[rows], side="left")
+        f = np.searchsorted(ticks, arr + v.lifetime_ns, side="left")
     ok = f > s
     j_of, s, f, pri = j_of[ok], s[ok], f[ok], pri[ok]
 
@@ -221,8 +228,7 @@ def _generic(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
     groups = prep.groups[effector]
     behaviors = [a.names[c] for c in groups]
     index = {b: j for j, b in enumerate(behaviors)}
-    rows = np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
-    votes = a.take(rows, effector).to_votes()
+    votes = prep.votes_of(effector).to_votes()
     spec = prep.specs[effector]
     nb, n = len(behaviors), len(ticks)
     live_m = np.zeros((nb, n), dtype=bool)
@@ -233,24 +239,10 @@ def _generic(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
     value = np.empty(n)
     mode = np.empty(n, dtype=np.int8)
     clamped = np.empty(n, dtype=bool)
-    live_set = LiveSet(supersede=pol.uses_supersede(prep.supersede),
-                       consume_once=pol.live_rule == "consume_once")  # fmt: skip
-    ctx = FuseContext(0, prep.p_max, effector, spec.lo, spec.hi)
-    last: float | None = None
-    k, nv = 0, len(votes)
-    for i, t in enumerate(ticks.tolist()):
-        while k < nv and votes[k].arrival_ns <= t:
-            live_set.add(votes[k])
-            k += 1
-        live = live_set.live(t)
-        ctx.t_ns = t
-        try:
-            fusion = run_policy(pol, live, ctx)
-        except PolicyError:
-            fusion = Fusion(None, Mode.IDLE)
-        v, m, w, c = finish(fusion, spec.lo, spec.hi, spec.idle, last)
-        value[i], mode[i], clamped[i] = v, int(m), c
-        last = v
+    for tk in generic_ticks(votes, ticks, spec, pol, p_max=prep.p_max,
+                            supersede=pol.uses_supersede(prep.supersede)):  # fmt: skip
+        i, t, live, m, w = tk.index, tk.t_ns, tk.live, tk.mode, tk.winner
+        value[i], mode[i], clamped[i] = tk.value, int(m), tk.clamped
         any_pos = False
         for vote in live:
             j = index[vote.behavior]

@@ -17,7 +17,7 @@ Two engines give the same bits:
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -292,10 +292,15 @@ def replay_effector(
         return fuse_slots(slot_table(votes, groups, ticks, spec.name), spec, p_max,
                           name=policy.name)  # fmt: skip
     if groups is not None:
-        votes = votes.take(np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()])),
-                           spec.name)  # fmt: skip
+        votes = _rows_of(votes, groups, spec.name)
     return _generic(votes, ticks, spec, policy, p_max=p_max, supersede=policy.uses_supersede(
         supersede))  # fmt: skip
+
+
+def _rows_of(votes: VoteArrays, groups: Mapping[int, np.ndarray], effector: str) -> VoteArrays:
+    """The rows of ``groups`` (behavior code -> rows), back in their original order."""
+    rows = np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
+    return votes.take(rows, effector)
 
 
 def batchable(policy: Policy, supersede: bool) -> bool:
@@ -304,6 +309,53 @@ def batchable(policy: Policy, supersede: bool) -> bool:
         policy.fuse is _weighted and policy.uses_supersede(supersede)
         and policy.live_rule == "lifetime"
     )  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One tick of the generic engine: the live set and what the effector output."""
+
+    index: int
+    t_ns: int
+    live: list[Vote]
+    value: float
+    mode: Mode
+    winner: str | None
+    clamped: bool
+    error: str | None
+
+
+def generic_ticks(
+    votes: Sequence[Vote],
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    policy: Policy,
+    *,
+    p_max: float,
+    supersede: bool,
+) -> Iterator[Tick]:
+    """Walk ``ticks`` as the live effector does: feed a :class:`LiveSet` the votes that have
+    arrived (``votes`` in ``(arrival_ns, seq)`` order), call the policy, apply the idle rule
+    and the clamp. A policy error makes that tick idle and is reported in ``Tick.error``."""
+    live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
+    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi)
+    last: float | None = None
+    k, nv = 0, len(votes)
+    for i, t in enumerate(ticks.tolist()):
+        while k < nv and votes[k].arrival_ns <= t:
+            live_set.add(votes[k])
+            k += 1
+        live = live_set.live(t)
+        ctx.t_ns = t
+        error = None
+        try:
+            fusion = run_policy(policy, live, ctx)
+        except PolicyError as err:
+            error = str(err)
+            fusion = Fusion(None, Mode.IDLE)
+        v, m, w, c = finish(fusion, spec.lo, spec.hi, spec.idle, last)
+        last = v
+        yield Tick(i, t, live, v, m, w, c, error)
 
 
 def _generic(
@@ -315,33 +367,22 @@ def _generic(
     p_max: float,
     supersede: bool,
 ) -> Replayed:
-    live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
-    all_votes = votes.to_votes()
     n = len(ticks)
     value = np.empty(n, dtype=np.float64)
     mode = np.empty(n, dtype=np.int8)
     n_live = np.empty(n, dtype=np.int64)
     clamped = np.empty(n, dtype=bool)
     winner: list[str | None] = [None] * n
-    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi)
     errors, first_error = 0, None
-    last: float | None = None
-    k, nv = 0, len(all_votes)
-    for i, t in enumerate(ticks.tolist()):
-        while k < nv and all_votes[k].arrival_ns <= t:
-            live_set.add(all_votes[k])
-            k += 1
-        live = live_set.live(t)
-        ctx.t_ns = t
-        try:
-            fusion = run_policy(policy, live, ctx)
-        except PolicyError as err:
+    for tk in generic_ticks(votes.to_votes(), ticks, spec, policy, p_max=p_max,
+                            supersede=supersede):  # fmt: skip
+        i = tk.index
+        value[i], mode[i], n_live[i], clamped[i], winner[i] = (
+            tk.value, tk.mode, len(tk.live), tk.clamped, tk.winner
+        )  # fmt: skip
+        if tk.error is not None:
             errors += 1
-            first_error = first_error or str(err)
-            fusion = Fusion(None, Mode.IDLE)
-        v, m, w, c = finish(fusion, spec.lo, spec.hi, spec.idle, last)
-        value[i], mode[i], n_live[i], clamped[i], winner[i] = v, m, len(live), c, w
-        last = v
+            first_error = first_error or tk.error
     return Replayed(policy.name, spec.name, ticks, value, mode, winner, n_live, clamped,
                     errors, first_error, "generic")  # fmt: skip
 
@@ -505,6 +546,10 @@ class Prepared:
 
     def slot_table(self, effector: str) -> SlotTable:
         return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector)
+
+    def votes_of(self, effector: str) -> VoteArrays:
+        """The effector's votes alone, in ``(arrival_ns, seq)`` order (a copy)."""
+        return _rows_of(self.arrays, self.groups[effector], effector)
 
 
 def prepare(
