@@ -10,6 +10,7 @@ with numpy, never message by message), else by walking the chunk's records.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import mmap
 import os
@@ -62,7 +63,9 @@ class Scan:
 
     def close(self) -> None:
         if isinstance(self.data, mmap.mmap):
-            self.data.close()
+            # a numpy view may still point into it: then the GC closes it
+            with contextlib.suppress(BufferError):
+                self.data.close()
         self.data = None
 
 
