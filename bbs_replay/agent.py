@@ -228,10 +228,10 @@ class _Run:
     # -- the loop
     def loop(self, progress: Callable[[int], None] | None) -> RunSummary:
         agent, world, summary = self.agent, self.world, self.summary
-        for s in self.sinks:
-            s.start(self.info)
         started: list[Component] = []
         try:
+            for s in self.sinks:
+                s.start(self.info)
             for c in (*self.sensors, *self.behaviors, *self.effectors):
                 c.setup()
                 started.append(c)

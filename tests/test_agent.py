@@ -269,3 +269,17 @@ def test_the_sink_is_finished_even_when_the_run_is_interrupted() -> None:
         agent.run(seconds(5), sinks=[sink], world=Stopper())
     assert sink.summary is not None and sink.summary.interrupted
     assert sink.summary.end_ns == seconds(1)
+
+
+def test_every_sink_is_finished_when_one_sink_fails_to_start() -> None:
+    from bbs_replay import BaseSink
+
+    class Broken(BaseSink):
+        def start(self, run: Any) -> None:
+            raise OSError("disk full")
+
+    good = MemorySink()
+    agent = Agent().add(Effector("speed", hz(10)))
+    with pytest.raises(OSError, match="disk full"):
+        agent.run(seconds(1), sinks=[good, Broken()])
+    assert good.summary is not None and good.summary.interrupted
