@@ -18,21 +18,6 @@ from .output import text_table
 OVERLAY = ("plain_mean", "priority_wta", "consume_once")
 
 
-def record_simulation(
-    out: Path, scenario: Any, *, seed: int | None = None, policy: str | None = None
-) -> Any:
-    """Run ``scenario`` and record it to ``out``; returns the run summary."""
-    from recorders.recorder import McapRecorder
-
-    from ..sim import build
-
-    setup = build(scenario, seed=seed, policy=policy)
-    with McapRecorder(out, geometry=setup.world.geometry()) as rec:
-        return setup.agent.run(setup.duration_ns, seed=setup.seed, sinks=[rec],
-                               world=setup.world, physics_period_ns=setup.physics_period_ns,
-                               scenario=scenario.text)  # fmt: skip
-
-
 def mission_row(name: str, m: dict[str, Any]) -> list[str]:
     t = m.get("time_to_finish_s")
     return [
@@ -66,8 +51,10 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
     from analyzers.report import build_report
     from analyzers.rerun_view import write_rrd
     from recorders.reader import load
+    from recorders.recorder import McapRecorder
 
-    from ..sim import load_scenario, simulate
+    from ..sim import build, load_scenario, simulate
+    from .cmd_record import run_recorded
     from .cmd_replay import replay_table, run_replay
 
     t_start = time.perf_counter()
@@ -78,7 +65,9 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
     policies = [scenario.policy] + [p for p in builtin if p != scenario.policy]
 
     click.secho("1. record", bold=True)
-    summary = record_simulation(mcap_path, scenario, seed=seed)
+    setup = build(scenario, seed=seed)
+    with McapRecorder(mcap_path, geometry=setup.world.geometry()) as rec:
+        summary = run_recorded(setup, rec)
     m = summary.mission
     used_seed = scenario.seed if seed is None else seed
     click.echo(

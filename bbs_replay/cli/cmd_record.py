@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from ..errors import ConfigError
+from ..sinks import RunSummary
 from ..timeutil import NS_PER_S
 from . import main
 
@@ -65,10 +66,7 @@ def record_cmd(
             done["t"] = t_ns
 
         try:
-            summary = setup.agent.run(
-                duration_ns, seed=setup.seed, sinks=[rec], world=setup.world,
-                physics_period_ns=setup.physics_period_ns, scenario=sc.text, progress=progress,
-            )  # fmt: skip
+            summary = run_recorded(setup, rec, duration_ns, progress)
         except KeyboardInterrupt:
             c = rec.counts
             end = rec.summary.end_ns if rec.summary is not None else rec.last_t_ns
@@ -93,4 +91,19 @@ def record_cmd(
         f"recorded {summary.end_ns / NS_PER_S:.2f} s to {output}: {summary.votes} votes, "
         f"{summary.outputs} outputs, {summary.readings} readings, {summary.events} events"
         f"{mission}"
+    )
+
+
+def run_recorded(
+    setup: Any, rec: Any, duration_ns: int | None = None, progress: Any = None
+) -> RunSummary:
+    """Run a simulation ``setup`` (``bbs_replay.sim.build``) with ``rec`` as its sink."""
+    return setup.agent.run(  # type: ignore[no-any-return]
+        setup.duration_ns if duration_ns is None else duration_ns,
+        seed=setup.seed,
+        sinks=[rec],
+        world=setup.world,
+        physics_period_ns=setup.physics_period_ns,
+        scenario=setup.scenario.text,
+        progress=progress,
     )
