@@ -426,12 +426,12 @@ def slot_table(
         a = votes.arrival_ns[rows]
         idx = np.searchsorted(a, ticks, side="right") - 1  # latest arrival <= t (last seq)
         has = idx >= 0
-        ii = rows[np.where(has, idx, 0)]
-        arr[j] = votes.arrival_ns[ii]
-        live[j] = has & (ticks < arr[j] + votes.lifetime_ns[ii])
-        val[j] = votes.value[ii]
-        pri[j] = votes.priority[ii]
-        src[j] = ii
+        k = np.where(has, idx, 0)  # gather from the group's own (contiguous) columns
+        arr[j] = a[k]
+        live[j] = has & (ticks < arr[j] + votes.lifetime_ns[rows][k])
+        val[j] = votes.value[rows][k]
+        pri[j] = votes.priority[rows][k]
+        src[j] = rows[k]
     return SlotTable(effector, behaviors, ticks, val, pri, arr, live, src, votes.seq)
 
 
@@ -467,14 +467,16 @@ def fuse_slots(
 
     # 2. fused / 3. fallback: sums row by row in behavior order, as the scalar loop adds
     pos = live & (pri > 0.0)
+    pv = np.where(pos, pri * val, 0.0)
+    pw = np.where(pos, pri, 0.0)
+    lv = np.where(live, val, 0.0)
     num = np.zeros(n)
     den = np.zeros(n)
     tot = np.zeros(n)
-    for j in range(nb):
-        pj = pos[j]
-        num = num + np.where(pj, pri[j] * val[j], 0.0)
-        den = den + np.where(pj, pri[j], 0.0)
-        tot = tot + np.where(live[j], val[j], 0.0)
+    for j in range(nb):  # in place, row after row: the scalar loop's order
+        np.add(num, pv[j], out=num)
+        np.add(den, pw[j], out=den)
+        np.add(tot, lv[j], out=tot)
     # The bounds may come from numpy's reductions: of equal minima only 0.0 and -0.0 differ
     # in bits, and a mean of values >= ±0 is never < 0 (nor one of values <= ±0 > 0), so a
     # zero bound never changes the result.
@@ -509,9 +511,8 @@ def fuse_slots(
             lead = np.flatnonzero(idle & (prev < 0))
             if lead.size:
                 clamped[lead[0]] = first != spec.idle.value
-    winner: list[str | None] = [None] * n
-    for i in hit.tolist():
-        winner[i] = table.behaviors[int(w_idx[i])]
+    names = np.array([None, *table.behaviors], dtype=object)
+    winner: list[str | None] = names[np.where(any_over, w_idx + 1, 0)].tolist()
     return Replayed(name, spec.name, table.ticks, out, mode, winner, n_live, clamped,
                     engine="batch")  # fmt: skip
 
