@@ -435,6 +435,9 @@ def slot_table(
     return SlotTable(effector, behaviors, ticks, val, pri, arr, live, src, votes.seq)
 
 
+BLOCK_TICKS = 8192  # ticks fused at once: keeps the (behaviors x ticks) temporaries in cache
+
+
 def fuse_slots(
     table: SlotTable,
     spec: EffectorSpec,
@@ -445,24 +448,66 @@ def fuse_slots(
 ) -> Replayed:
     """``weighted`` over a slot table, vectorized over ticks, bit-identical to the scalar
     policy (see the module doc). ``include`` (a bool per behavior) re-fuses as if only those
-    behaviors had voted: leave-one-out and Shapley values use it."""
+    behaviors had voted: leave-one-out and Shapley values use it. Works through the ticks in
+    blocks of :data:`BLOCK_TICKS`, so that its temporaries stay small whatever the run."""
     n = len(table.ticks)
-    nb = len(table.behaviors)
-    val, pri, arr = table.value, table.priority, table.arrival
-    live = table.live if include is None else table.live & include[:, None]
+    raw = np.empty(n)
+    mode = np.empty(n, dtype=np.int8)
+    n_live = np.empty(n, dtype=np.int64)
+    w_idx = np.full(n, -1, dtype=np.int64)
+    for b0 in range(0, n, BLOCK_TICKS):
+        cols = slice(b0, min(n, b0 + BLOCK_TICKS))
+        _fuse_block(table, cols, p_max, include, raw, mode, n_live, w_idx)
+    out = _np_bound(raw, spec.lo, spec.hi)
+    clamped = out != raw
+    idle = mode == int(Mode.IDLE)
+    if idle.any():
+        first = _np_bound(np.array([spec.idle.value]), spec.lo, spec.hi)[0]
+        if spec.idle.rule == "fixed":
+            out[idle] = first
+            clamped[idle] = first != spec.idle.value
+        else:  # hold: the previous output, the initial value before any
+            prev = np.maximum.accumulate(np.where(~idle, np.arange(n), -1))
+            held = np.where(prev >= 0, out[np.maximum(prev, 0)], first)
+            out = np.where(idle, held, out)
+            clamped[idle] = False
+            lead = np.flatnonzero(idle & (prev < 0))
+            if lead.size:
+                clamped[lead[0]] = first != spec.idle.value
+    names = np.array([None, *table.behaviors], dtype=object)
+    winner: list[str | None] = names[w_idx + 1].tolist()
+    return Replayed(name, spec.name, table.ticks, out, mode, winner, n_live, clamped,
+                    engine="batch")  # fmt: skip
+
+
+def _fuse_block(
+    table: SlotTable,
+    cols: slice,
+    p_max: float,
+    include: np.ndarray | None,
+    raw: np.ndarray,
+    mode: np.ndarray,
+    n_live: np.ndarray,
+    w_idx: np.ndarray,
+) -> None:
+    """Fuse the ticks ``cols``; writes the unclamped value, the mode, the live count and the
+    override winner's row (-1 for none) into the output arrays."""
+    val, pri, arr = table.value[:, cols], table.priority[:, cols], table.arrival[:, cols]
+    live = table.live[:, cols] if include is None else table.live[:, cols] & include[:, None]
+    n = val.shape[1]
+    nb = val.shape[0]
 
     # 1. override: the live p_max vote with the largest (arrival, seq)
     over = live & (pri == p_max)
     any_over = over.any(axis=0)
-    w_idx = np.zeros(n, dtype=np.int64)
     over_val = np.zeros(n)
     hit = np.flatnonzero(any_over)
     if hit.size:  # only the override ticks need the (arrival, seq) comparison
         o, a = over[:, hit], arr[:, hit]
         key_a = np.where(o, a, _I64_MIN).max(axis=0)
         cand = o & (a == key_a)
-        w = np.where(cand, table.seq(hit), _I64_MIN).argmax(axis=0)
-        w_idx[hit] = w
+        w = np.where(cand, table.seq(hit + cols.start), _I64_MIN).argmax(axis=0)
+        w_idx[cols][hit] = w
         over_val[hit] = val[w, hit]
 
     # 2. fused / 3. fallback: sums row by row in behavior order, as the scalar loop adds
@@ -484,37 +529,18 @@ def fuse_slots(
     hi_p = np.where(pos, val, -math.inf).max(axis=0, initial=-math.inf)
     lo_a = np.where(live, val, math.inf).min(axis=0, initial=math.inf)
     hi_a = np.where(live, val, -math.inf).max(axis=0, initial=-math.inf)
-    n_live = live.sum(axis=0).astype(np.int64)
+    nl = live.sum(axis=0).astype(np.int64)
     has_pos = den > 0.0
     with np.errstate(invalid="ignore", divide="ignore"):
         fused = _np_bound(num / den, lo_p, hi_p)
-        mean = _np_bound(tot / n_live, lo_a, hi_a)
-
-    mode = np.full(n, int(Mode.IDLE), dtype=np.int8)
-    mode[n_live > 0] = int(Mode.FALLBACK)
-    mode[has_pos] = int(Mode.FUSED)
-    mode[any_over] = int(Mode.OVERRIDE)
-    raw = np.where(any_over, over_val, np.where(has_pos, fused, mean))
-    out = _np_bound(raw, spec.lo, spec.hi)
-    clamped = out != raw
-    idle = mode == int(Mode.IDLE)
-    if idle.any():
-        first = _np_bound(np.array([spec.idle.value]), spec.lo, spec.hi)[0]
-        if spec.idle.rule == "fixed":
-            out[idle] = first
-            clamped[idle] = first != spec.idle.value
-        else:  # hold: the previous output, the initial value before any
-            prev = np.maximum.accumulate(np.where(~idle, np.arange(n), -1))
-            held = np.where(prev >= 0, out[np.maximum(prev, 0)], first)
-            out = np.where(idle, held, out)
-            clamped[idle] = False
-            lead = np.flatnonzero(idle & (prev < 0))
-            if lead.size:
-                clamped[lead[0]] = first != spec.idle.value
-    names = np.array([None, *table.behaviors], dtype=object)
-    winner: list[str | None] = names[np.where(any_over, w_idx + 1, 0)].tolist()
-    return Replayed(name, spec.name, table.ticks, out, mode, winner, n_live, clamped,
-                    engine="batch")  # fmt: skip
+        mean = _np_bound(tot / nl, lo_a, hi_a)
+    md = np.full(n, int(Mode.IDLE), dtype=np.int8)
+    md[nl > 0] = int(Mode.FALLBACK)
+    md[has_pos] = int(Mode.FUSED)
+    md[any_over] = int(Mode.OVERRIDE)
+    raw[cols] = np.where(any_over, over_val, np.where(has_pos, fused, mean))
+    mode[cols] = md
+    n_live[cols] = nl
 
 
 def _np_bound(x: np.ndarray, lo: Any, hi: Any) -> np.ndarray:

@@ -147,3 +147,28 @@ def test_the_batch_engine_equals_the_generic_engine_for_weighted(
         assert g.winner == b.winner
         assert g.n_live.tolist() == b.n_live.tolist()
         assert g.clamped.tolist() == b.clamped.tolist()
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(agents(), st.integers(1, 40))
+def test_the_batch_engine_is_the_same_whatever_its_block_size(
+    case: tuple[Agent, int], block: int
+) -> None:
+    import bbs_replay.replay as replay_mod
+
+    agent, seed = case
+    log = run_log(agent, seed, duration_s=2.0)
+    if not log.config.supersede:
+        return
+    whole = replay_log(log, "weighted", engine="batch")
+    saved = replay_mod.BLOCK_TICKS
+    replay_mod.BLOCK_TICKS = block
+    try:
+        blocked = replay_log(log, "weighted", engine="batch")
+    finally:
+        replay_mod.BLOCK_TICKS = saved
+    for eff in whole:
+        assert whole[eff].value.tobytes() == blocked[eff].value.tobytes()
+        assert whole[eff].winner == blocked[eff].winner
+        assert whole[eff].mode.tolist() == blocked[eff].mode.tolist()
+        assert whole[eff].clamped.tolist() == blocked[eff].clamped.tolist()
