@@ -34,14 +34,20 @@ def build_what_if(
         drop=drop,
         set_priority={b: parse_float(x, what=f"--set-priority {b}") for b, x in sp.items()},
         scale_priority={b: parse_float(x, what=f"--scale-priority {b}") for b, x in kp.items()},
-        scale_lifetime={b: parse_float(x, what=f"--scale-lifetime {b}") for b, x in sl.items()},
+        scale_lifetime={
+            b: parse_float(x, what=_named("--scale-lifetime", b)) for b, x in sl.items()
+        },
         add_latency_ns={
-            b: parse_duration_ns(x, what=f"--add-latency {b}", default_unit="ms")
+            b: parse_duration_ns(x, what=_named("--add-latency", b), default_unit="ms")
             for b, x in al.items()
         },
         p_max=p_max,
         supersede=supersede,
     )
+
+
+def _named(option: str, behavior: str) -> str:
+    return option if behavior == "*" else f"{option} {behavior}"
 
 
 def run_replay(
