@@ -162,3 +162,19 @@ def test_a_policy_from_an_entry_point(
     assert code == 0, err
     assert {r["policy"] for r in json.loads(out)["rows"]} == {"halve"}
     sys.modules.pop("plugpol", None)
+
+
+@pytest.mark.parametrize("command", ["replay", "policies"])
+def test_every_json_key_is_documented(sim_log: Path, command: str) -> None:
+    doc = (Path(__file__).parents[1] / "docs" / "json-outputs.md").read_text()
+    section = doc.split(f"## bbs {command}\n", 1)[1].split("\n## ", 1)[0]
+    args = [command, str(sim_log)] if command == "replay" else [command]
+    code, out, _ = run(*args, "--format", "json")
+    assert code == 0
+    doc_json = json.loads(out)
+    rows = doc_json["rows"] if command == "replay" else doc_json["policies"]
+    keys = set(doc_json) | set(rows[0])
+    if command == "replay":
+        keys |= set(rows[0]["modes"])
+    missing = sorted(k for k in keys if f"`{k}`" not in section)
+    assert not missing
