@@ -127,10 +127,10 @@ def analyze_effector(
             phi = shapley_slots(table, spec, prep.p_max)
     else:
         assert tw.value is not None
-        loo = loo_generic(log, prep, effector, pol.name, tw.value, tw.behaviors)
+        loo = loo_generic(log, prep, effector, pol, tw.value, tw.behaviors)
         n_votes = sum(len(r) for r in prep.groups[effector].values())
         if shapley and nb <= max_shapley and n_votes * (1 << nb) <= GENERIC_BUDGET:
-            phi = shapley_generic(log, effector, pol.name, tw.behaviors)
+            phi = shapley_generic(log, effector, pol, tw.behaviors)
         elif shapley and nb <= max_shapley:
             note = (f"Shapley values under {pol.name!r} on {effector!r} skipped: "
                     f"{1 << nb} replays of {n_votes} votes exceed the budget")  # fmt: skip

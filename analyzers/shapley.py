@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from bbs_replay.fusion import Policy
 from bbs_replay.replay import EffectorSpec, Prepared, SlotTable, WhatIf, fuse_slots, replay_log
 
 #: the most behaviors per effector for which exact Shapley values are computed (2^n coalitions)
@@ -154,7 +155,7 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def loo_generic(log: object, prep: Prepared, effector: str, policy: str, base: np.ndarray,
+def loo_generic(log: object, prep: Prepared, effector: str, policy: Policy, base: np.ndarray,
                 behaviors: list[str]) -> np.ndarray:  # fmt: skip
     """``|v(all) - v(all without b)|`` by replaying with ``WhatIf(drop=(b,))``."""
     out = np.zeros((len(behaviors), len(base)))
@@ -164,7 +165,9 @@ def loo_generic(log: object, prep: Prepared, effector: str, policy: str, base: n
     return out
 
 
-def shapley_generic(log: object, effector: str, policy: str, behaviors: list[str]) -> np.ndarray:
+def shapley_generic(
+    log: object, effector: str, policy: Policy, behaviors: list[str]
+) -> np.ndarray:
     """Exact Shapley values by one replay per coalition (the others' votes dropped)."""
     nb = len(behaviors)
     mem = coalitions(nb)

@@ -458,6 +458,15 @@ def fuse_slots(
     for b0 in range(0, n, BLOCK_TICKS):
         cols = slice(b0, min(n, b0 + BLOCK_TICKS))
         _fuse_block(table, cols, p_max, include, raw, mode, n_live, w_idx)
+    # p*x can overflow to inf and inf/inf is NaN: the live effector refuses such a value
+    # (run_policy) and holds idle, so the batch does the same, with the same message
+    bad = np.flatnonzero(np.isnan(raw) & (mode != int(Mode.IDLE)))  # idle ticks: 0/0, unused
+    errors, first_error = len(bad), None
+    if errors:
+        mode[bad] = int(Mode.IDLE)
+        w_idx[bad] = -1
+        first_error = (f"policy {name!r} returned nan on effector {spec.name!r} at "
+                       f"t={int(table.ticks[bad[0]])} ns")  # fmt: skip
     out = _np_bound(raw, spec.lo, spec.hi)
     clamped = out != raw
     idle = mode == int(Mode.IDLE)
@@ -477,7 +486,7 @@ def fuse_slots(
     names = np.array([None, *table.behaviors], dtype=object)
     winner: list[str | None] = names[w_idx + 1].tolist()
     return Replayed(name, spec.name, table.ticks, out, mode, winner, n_live, clamped,
-                    engine="batch")  # fmt: skip
+                    errors, first_error, engine="batch")  # fmt: skip
 
 
 def _fuse_block(
@@ -511,27 +520,27 @@ def _fuse_block(
         over_val[hit] = val[w, hit]
 
     # 2. fused / 3. fallback: sums row by row in behavior order, as the scalar loop adds
-    pos = live & (pri > 0.0)
-    pv = np.where(pos, pri * val, 0.0)
-    pw = np.where(pos, pri, 0.0)
-    lv = np.where(live, val, 0.0)
-    num = np.zeros(n)
-    den = np.zeros(n)
-    tot = np.zeros(n)
-    for j in range(nb):  # in place, row after row: the scalar loop's order
-        np.add(num, pv[j], out=num)
-        np.add(den, pw[j], out=den)
-        np.add(tot, lv[j], out=tot)
-    # The bounds may come from numpy's reductions: of equal minima only 0.0 and -0.0 differ
-    # in bits, and a mean of values >= ±0 is never < 0 (nor one of values <= ±0 > 0), so a
-    # zero bound never changes the result.
-    lo_p = np.where(pos, val, math.inf).min(axis=0, initial=math.inf)
-    hi_p = np.where(pos, val, -math.inf).max(axis=0, initial=-math.inf)
-    lo_a = np.where(live, val, math.inf).min(axis=0, initial=math.inf)
-    hi_a = np.where(live, val, -math.inf).max(axis=0, initial=-math.inf)
-    nl = live.sum(axis=0).astype(np.int64)
-    has_pos = den > 0.0
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # NaN: see fuse_slots
+        pos = live & (pri > 0.0)
+        pv = np.where(pos, pri * val, 0.0)
+        pw = np.where(pos, pri, 0.0)
+        lv = np.where(live, val, 0.0)
+        num = np.zeros(n)
+        den = np.zeros(n)
+        tot = np.zeros(n)
+        for j in range(nb):  # in place, row after row: the scalar loop's order
+            np.add(num, pv[j], out=num)
+            np.add(den, pw[j], out=den)
+            np.add(tot, lv[j], out=tot)
+        # The bounds may come from numpy's reductions: of equal minima only 0.0 and -0.0 differ
+        # in bits, and a mean of values >= ±0 is never < 0 (nor one of values <= ±0 > 0), so a
+        # zero bound never changes the result.
+        lo_p = np.where(pos, val, math.inf).min(axis=0, initial=math.inf)
+        hi_p = np.where(pos, val, -math.inf).max(axis=0, initial=-math.inf)
+        lo_a = np.where(live, val, math.inf).min(axis=0, initial=math.inf)
+        hi_a = np.where(live, val, -math.inf).max(axis=0, initial=-math.inf)
+        nl = live.sum(axis=0).astype(np.int64)
+        has_pos = den > 0.0
         fused = _np_bound(num / den, lo_p, hi_p)
         mean = _np_bound(tot / nl, lo_a, hi_a)
     md = np.full(n, int(Mode.IDLE), dtype=np.int8)
@@ -605,7 +614,8 @@ def prepare(
     pair_rows = _groups(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
     groups, ticks = {}, {}
     for e in names:
-        ticks[e] = out_t[out_rows[out_names.index(e)]] if e in out_names else out_t[:0]
+        code = out_names.index(e) if e in out_names else -1
+        ticks[e] = out_t[out_rows[code]] if code in out_rows else out_t[:0]  # no tick: empty
         base = eff_names.index(e) * nbeh if e in eff_names else -nbeh
         groups[e] = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
     return Prepared(

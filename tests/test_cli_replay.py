@@ -178,3 +178,49 @@ def test_every_json_key_is_documented(sim_log: Path, command: str) -> None:
         keys |= set(rows[0]["modes"])
     missing = sorted(k for k in keys if f"`{k}`" not in section)
     assert not missing
+
+
+def test_an_effector_without_ticks_replays_and_reports_without_a_traceback(
+    tmp_path: Path,
+) -> None:
+    """speed's first tick is at 5 ms: a 4 ms recording has votes but no speed tick."""
+    log = tmp_path / "tiny.mcap"
+    code, _, err = run("record", "-o", str(log), "--duration", "0.004")
+    assert code == 0, err
+    code, out, err = run("replay", str(log), "--format", "json")
+    assert code == 0, err
+    assert {r["ticks"] for r in json.loads(out)["rows"]} == {0}
+    code, out, err = run("report", str(log))
+    assert "Traceback" not in out + err
+    assert code == 0 or "no effector tick" in err
+
+
+def test_a_policy_object_from_a_user_module(
+    sim_log: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """docs/policies.md: a module may export a bbs_replay.Policy under another name."""
+    (tmp_path / "objpol.py").write_text(
+        "from bbs_replay import Policy\n"
+        "def fn(live, ctx):\n"
+        "    return max((v.value for v in live), key=abs) if live else None\n"
+        "loud = Policy('loud', fn, 'the loudest vote')\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    code, out, err = run(
+        "replay",
+        str(sim_log),
+        "--policy",
+        "objpol:loud",
+        "--policy",
+        "weighted",
+        "--format",
+        "json",
+    )
+    assert code == 0, err
+    assert [r["policy"] for r in json.loads(out)["rows"]][:2] == ["loud", "weighted"]
+    code, out, err = run(
+        "report", str(sim_log), "--policy", "objpol:loud", "--no-shapley", "--format", "json"
+    )
+    assert code == 0, err
+    assert "loud" in {r["policy"] for r in json.loads(out)["rows"]}
+    sys.modules.pop("objpol", None)

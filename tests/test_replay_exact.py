@@ -147,6 +147,7 @@ def test_the_batch_engine_equals_the_generic_engine_for_weighted(
         assert g.winner == b.winner
         assert g.n_live.tolist() == b.n_live.tolist()
         assert g.clamped.tolist() == b.clamped.tolist()
+        assert g.errors == b.errors == 0
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -172,3 +173,24 @@ def test_the_batch_engine_is_the_same_whatever_its_block_size(
         assert whole[eff].winner == blocked[eff].winner
         assert whole[eff].mode.tolist() == blocked[eff].mode.tolist()
         assert whole[eff].clamped.tolist() == blocked[eff].clamped.tolist()
+
+
+def test_an_overflowing_weighted_mean_is_idle_in_both_engines_as_live() -> None:
+    """p*x overflows to ±inf, their sum is NaN: the live effector refuses the value and
+    holds idle (a fault event); both replay engines do the same, with the same error."""
+    agent = Agent(p_max=P_MAX).add(
+        FromFunction("up", hz(10), lambda t, r: [Ballot("e0", 1.7e308, 40.0, millis(150))]),
+        FromFunction("down", hz(10), lambda t, r: [Ballot("e0", -1.7e308, 40.0, millis(150))]),
+        Effector("e0", hz(10), lo=-1.0, hi=1.0, idle=Idle.fixed(0.25)),
+    )
+    sink = MemorySink()
+    agent.run(seconds(1), sinks=[sink])
+    log = from_memory(sink)
+    assert set(log.outputs["mode"]) == {"IDLE"} and set(log.outputs["value"]) == {0.25}
+    assert sum(e.kind == "fault" for e in sink.events) == 10
+    gen = replay_log(log, "weighted", engine="generic")["e0"]
+    bat = replay_log(log, "weighted", engine="batch")["e0"]
+    for rep in (gen, bat):
+        assert rep.value.tobytes() == log.outputs["value"].to_numpy().tobytes()
+        assert set(rep.mode.tolist()) == {4} and rep.errors == 10
+    assert bat.first_error == gen.first_error and "returned nan" in (gen.first_error or "")

@@ -10,6 +10,7 @@ import click
 import polars as pl
 
 from ..errors import BBSError
+from ..fusion import get_policy
 from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, series
 from ..timeutil import to_seconds
 from . import main
@@ -57,14 +58,17 @@ def run_replay(
     rows: list[dict[str, Any]] = []
     frames: list[pl.DataFrame] = []
     outputs = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
+    # resolve first: a bad policy fails before any work; rows carry each policy's own name
+    resolved = list({p.name: p for p in map(get_policy, policies)}.values())
+    order = {p.name: i for i, p in enumerate(resolved)}
     prepared = prepare(log, what_if, effectors)
-    for pol in policies:
+    for pol in resolved:
         replayed = replay_log(log, pol, engine=engine, prepared=prepared)
         for eff, rep in replayed.items():
             live = outputs.get(eff, log.outputs.clear())
             rows.append(compare(live, rep))
             frames.append(series(live, rep))
-    rows.sort(key=lambda r: (r["effector"], policies.index(r["policy"])))
+    rows.sort(key=lambda r: (r["effector"], order[r["policy"]]))
     return rows, frames
 
 
