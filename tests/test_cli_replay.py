@@ -128,6 +128,8 @@ def test_the_default_policy_is_the_live_one(sim_log: Path) -> None:
         (["--effector", "rudder"], "no effector 'rudder'"),
         (["--format", "parquet"], "needs -o FILE"),
         (["--series", "x.txt"], "must end in .csv or .parquet"),
+        (["--series", "/nonexistent/dir/x.csv"], "no such directory"),
+        (["--format", "csv", "-o", "/nonexistent/dir/x.csv"], "no such directory"),
     ],
 )
 def test_bad_replay_input_is_one_clear_line(sim_log: Path, args: list[str], words: str) -> None:

@@ -108,6 +108,8 @@ def test_view_from_memory_without_a_world(tmp_path: Path) -> None:
 def test_view_refuses_a_bad_output_name_and_an_unknown_policy(sim_log: Path) -> None:
     res = CliRunner().invoke(main, ["view", str(sim_log), "-o", "x.png"])
     assert res.exit_code != 0 and "must end in .rrd" in res.output
+    res = CliRunner().invoke(main, ["view", str(sim_log), "-o", "/nonexistent/dir/x.rrd"])
+    assert res.exit_code != 0 and "no such directory" in res.output
     res = CliRunner().invoke(main, ["view", str(sim_log), "--policy", "nope"])
     assert res.exit_code != 0 and "unknown policy 'nope'" in res.output
 

@@ -24,8 +24,9 @@ class _Group(click.Group):
         except BBSError as err:
             raise click.ClickException(str(err)) from err
         except (FileNotFoundError, IsADirectoryError, PermissionError) as err:
-            name = err.filename if err.filename is not None else ""
-            raise click.ClickException(f"{name}: {err.strerror or err}") from err
+            if err.filename is None:
+                raise click.ClickException(str(err)) from err
+            raise click.ClickException(f"{err.filename}: {err.strerror or err}") from err
         except BrokenPipeError:  # `bbs ... | head` is fine
             sys.stderr.close()
             return None

@@ -14,7 +14,7 @@ from ..fusion import get_policy
 from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, series
 from ..timeutil import to_seconds
 from . import main
-from .output import dump_json, format_option, output_option, text_table, write_table
+from .output import check_parent, dump_json, format_option, output_option, text_table, write_table
 from .params import parse_assignments, parse_duration_ns, parse_float
 
 
@@ -191,6 +191,7 @@ def replay_cmd(
 
 
 def _write_series(df: pl.DataFrame, path: Path) -> None:
+    check_parent(path, "--series")
     if path.suffix == ".parquet":
         df.write_parquet(path)
     elif path.suffix == ".csv":

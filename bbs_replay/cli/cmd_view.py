@@ -9,6 +9,7 @@ import click
 
 from ..errors import BBSError
 from . import main
+from .output import check_parent
 
 
 @main.command("view")
@@ -41,6 +42,7 @@ def view_cmd(log_path: Path, output: Path | None, policies: tuple[str, ...], spa
     out = output if output is not None else log_path.with_suffix(".rrd")
     if out.suffix != ".rrd":
         raise BBSError(f"-o {out}: the file name must end in .rrd")
+    check_parent(out, "-o")
     t0 = time.perf_counter()
     log = load(log_path)
     t_load = time.perf_counter() - t0

@@ -42,6 +42,12 @@ def output_option() -> Callable[[Any], Any]:
     )
 
 
+def check_parent(path: Path, option: str) -> None:
+    """Refuse an output path whose directory does not exist, before any work."""
+    if not path.parent.is_dir():
+        raise BBSError(f"{option} {path}: no such directory {str(path.parent)!r}")
+
+
 def _clean(obj: Any) -> Any:
     """JSON has no NaN/inf: write them as null."""
     if isinstance(obj, float):
@@ -55,6 +61,8 @@ def _clean(obj: Any) -> Any:
 
 def dump_json(obj: Any, output: Path | None = None) -> None:
     text = json.dumps(_clean(obj), indent=2, sort_keys=False)
+    if output is not None:
+        check_parent(output, "-o")
     if output is None:
         click.echo(text)
     else:
@@ -66,6 +74,8 @@ def write_table(rows: Sequence[Mapping[str, Any]], fmt: str, output: Path | None
     import polars as pl
 
     df = pl.DataFrame(list(rows)) if rows else pl.DataFrame()
+    if output is not None:
+        check_parent(output, "-o")
     if fmt == "csv":
         if output is None:
             sys.stdout.write(df.write_csv())
