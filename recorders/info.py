@@ -16,7 +16,7 @@ import numpy as np
 
 from bbs_replay.errors import LogError
 
-from .mcapscan import Scan, iter_batches, iter_log_times, scan
+from .mcapscan import Scan, corrupt_as_log_error, iter_batches, iter_log_times, scan
 from .reader import recovery_note
 from .runlog import RunConfig
 
@@ -33,7 +33,8 @@ def summarize(path: str | Path) -> dict[str, Any]:
     """A generic summary of one MCAP file (raises :class:`LogError` if it is not one)."""
     s = scan(path)
     try:
-        return _summarize(s)
+        with corrupt_as_log_error(path):
+            return _summarize(s)
     finally:
         s.close()
 
@@ -90,14 +91,15 @@ def summarize_run(path: str | Path) -> dict[str, Any]:
     a non-bbs MCAP gets the generic summary only, ``kind == "mcap"``)."""
     s = scan(path)
     try:
-        info = _summarize(s)
-        if info["kind"] != "bbs":
-            return info
-        from .reader import _config
+        with corrupt_as_log_error(path):
+            info = _summarize(s)
+            if info["kind"] != "bbs":
+                return info
+            from .reader import _config
 
-        config = _config(s)
-        info.update(_run_part(s, config, info))
-        return info
+            config = _config(s)
+            info.update(_run_part(s, config, info))
+            return info
     finally:
         s.close()
 

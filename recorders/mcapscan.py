@@ -99,12 +99,28 @@ def open_mcap(path: str | Path) -> Scan:
 def scan(path: str | Path) -> Scan:
     s = open_mcap(path)
     try:
-        if not _read_summary(s):
-            _walk(s)
-    except LogError:
+        with corrupt_as_log_error(path):
+            if not _read_summary(s):
+                _walk(s)
+    except BaseException:
         s.close()
         raise
     return s
+
+
+@contextlib.contextmanager
+def corrupt_as_log_error(path: str | Path) -> Iterator[None]:
+    """Turn a failure to parse a damaged file (bad lengths, bad UTF-8, undecodable protobuf,
+    a broken compressed chunk) into one :class:`LogError` naming the file and the fault.
+    A truncated file is not damaged: the reader recovers its complete chunks first."""
+    try:
+        yield
+    except LogError:
+        raise
+    except (MemoryError, RecursionError):
+        raise
+    except Exception as err:
+        raise LogError(f"{path}: damaged MCAP file ({type(err).__name__}: {err})") from err
 
 
 def _read_summary(s: Scan) -> bool:

@@ -31,7 +31,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from bbs_replay.errors import LogError
 
 from . import wire
-from .mcapscan import Batch, Scan, scan
+from .mcapscan import Batch, Scan, corrupt_as_log_error, scan
 from .runlog import (
     EVENT_SCHEMA,
     FORMAT_VERSION,
@@ -62,7 +62,8 @@ def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = 
     try:
         config = _config(s)
         loader = _Loader(s, config, bulk)
-        log = loader.run()
+        with corrupt_as_log_error(path):
+            log = loader.run()
         if stats is not None:
             stats["generic_rows"] = loader.generic_rows
             stats["bulk_rows"] = log.votes.height + log.outputs.height - loader.generic_rows

@@ -138,3 +138,33 @@ def test_info_on_a_recovered_sim_log_still_reports_the_mission(tmp_path: Path) -
     assert info["mission"]["buoys_passed"] == int(log.boat["buoys_passed"][-1])
     assert info["mission"]["buoys_total"] == len(setup.world.geometry()["buoys"])
     assert info["mission"]["docked"] is None
+
+
+def test_a_damaged_file_is_one_clear_line_never_a_traceback(tmp_path: Path) -> None:
+    """Random bytes flipped in a log: every command either reads it or says it is damaged."""
+    import random
+
+    from click.testing import CliRunner
+
+    from bbs_replay.cli import main
+
+    data = (
+        Path(__file__).resolve().parents[1] / "fixtures" / "logs" / "synthetic.mcap"
+    ).read_bytes()
+    runner = CliRunner()
+    for seed in range(12):
+        rng = random.Random(seed)
+        damaged = bytearray(data)
+        for _ in range(rng.randint(1, 12)):
+            damaged[rng.randrange(len(damaged))] = rng.randrange(256)
+        path = tmp_path / f"damaged{seed}.mcap"
+        path.write_bytes(bytes(damaged))
+        for args in (["info"], ["replay"], ["report", "--no-shapley"]):
+            res = runner.invoke(main, [args[0], str(path), *args[1:]])
+            assert res.exception is None or isinstance(res.exception, SystemExit), (
+                seed,
+                args,
+                repr(res.exception),
+            )
+            if res.exit_code != 0:
+                assert len(res.stderr.strip().splitlines()) == 1, res.stderr
