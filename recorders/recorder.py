@@ -16,7 +16,6 @@ the mission metrics, written at the end). See ``docs/log-format.md``.
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 from collections.abc import Mapping
@@ -30,7 +29,7 @@ from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
 from bbs_replay.vote import Vote
 
 from .mcapio import ChunkedWriter
-from .runlog import RunConfig
+from .runlog import RunConfig, strict_json
 from .schemas import (
     EFFECTOR_OUTPUT,
     EVENT,
@@ -388,7 +387,7 @@ def _dumps(obj: Any) -> str:
             return list(o)
         return str(o)
 
-    return json.dumps(obj, sort_keys=True, default=default)
+    return strict_json(obj, default)
 
 
 # -- world ground truth as Foxglove messages --------------------------------------------------

@@ -8,6 +8,7 @@ sorted by ``(arrival_ns, seq)``, outputs by ``t_ns`` (effectors in agent order w
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,6 +50,25 @@ _METADATA_KEYS = (
     "format_version", "package_version", "policy", "p_max", "supersede", "seed", "scenario",
     "agent", "duration_ns", "clock", "start_ns",
 )  # fmt: skip
+
+
+def strict_json(obj: Any, default: Any = None) -> str:
+    """JSON that any parser reads: the non-finite floats JSON lacks (an effector's default
+    range is infinite) are written as the strings ``"inf"``, ``"-inf"``, ``"nan"``, which
+    ``float()`` reads back (docs/log-format.md)."""
+
+    def clean(o: Any) -> Any:
+        if isinstance(o, float) and not math.isfinite(o):
+            return "nan" if math.isnan(o) else ("inf" if o > 0 else "-inf")
+        if isinstance(o, Mapping):
+            return {k: clean(v) for k, v in o.items()}
+        if isinstance(o, list | tuple):
+            return [clean(v) for v in o]
+        if default is not None and not isinstance(o, str | int | float | bool | type(None)):
+            return clean(default(o))
+        return o
+
+    return json.dumps(clean(obj), sort_keys=True, allow_nan=False)
 
 
 @dataclass(frozen=True)
@@ -93,7 +113,7 @@ class RunConfig:
             "supersede": "true" if self.supersede else "false",
             "seed": str(self.seed),
             "scenario": self.scenario,
-            "agent": json.dumps(self.agent, sort_keys=True),
+            "agent": strict_json(self.agent),
             "duration_ns": str(self.duration_ns),
             "clock": self.clock,
             "start_ns": str(self.start_ns),
