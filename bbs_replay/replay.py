@@ -664,7 +664,10 @@ def compare(live: pl.DataFrame, rep: Replayed) -> dict[str, Any]:
     if len(lv) != n:
         raise ConfigError(f"effector {rep.effector!r}: {len(lv)} live ticks, {n} replayed")
     diff = np.abs(rep.value - lv)
-    changed = rep.value != lv
+    # bit-level: 0.0 against -0.0 counts as a change, as a different bit pattern does
+    changed = np.ascontiguousarray(rep.value).view(np.int64) != np.ascontiguousarray(lv).view(
+        np.int64
+    )
     first = int(rep.t_ns[np.argmax(changed)]) if changed.any() else None
     names = {int(m): m.name for m in Mode}
     modes = {m.name: int((rep.mode == int(m)).sum()) for m in Mode}

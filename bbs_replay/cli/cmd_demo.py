@@ -87,7 +87,7 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
     )
     rows, _ = run_replay(log, policies, WhatIf(), None, "auto")
     click.echo(replay_table(rows))
-    exact = all(r["max_abs_diff"] == 0.0 for r in rows if r["policy"] == log.config.policy)
+    exact = all(r["frac_changed"] == 0.0 for r in rows if r["policy"] == log.config.policy)
     click.echo(f"   the live policy replayed bit for bit: {'yes' if exact else 'NO'}")
 
     click.secho("\n3. re-simulate under each policy (closed-loop: the boat follows it)", bold=True)
