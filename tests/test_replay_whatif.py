@@ -141,3 +141,26 @@ def test_votes_of_a_behavior_the_config_does_not_declare_still_replay() -> None:
     for engine in ("batch", "generic"):
         rep = replay_log(stripped, "weighted", engine=engine)["speed"]
         assert set(rep.value.tolist()) == {3.0}, engine
+
+
+def test_compare_is_bit_level() -> None:
+    import numpy as np
+
+    from bbs_replay.replay import Replayed
+
+    log = two_behavior_log(0.3)
+    live = log.outputs.with_columns(pl.lit(0.0).alias("value"))
+    n = live.height
+    rep = Replayed(
+        "x",
+        "speed",
+        live["t_ns"].to_numpy(),
+        np.full(n, -0.0),
+        np.full(n, 1, np.int8),
+        [None] * n,
+        np.ones(n, np.int64),
+        np.zeros(n, bool),
+    )
+    row = compare(live, rep)
+    assert row["max_abs_diff"] == 0.0 and row["frac_changed"] == 1.0
+    assert row["first_divergence_ns"] == 0
