@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -129,3 +130,18 @@ def test_parse_scenario_round_trips_the_recorded_text() -> None:
     sc = load_scenario("default")
     again = parse_scenario(sc.text, source="<log>")
     assert again.config == sc.config and again.text == sc.text
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        (
+            "[behaviors.cruise]\nlifetime_s = 1e-12\n",
+            "behaviors.cruise.lifetime_s: must be >= 0.001",
+        ),
+        ("[scenario]\nphysics_hz = 1e-9\n", "scenario.physics_hz: must be >= 1"),
+    ],
+)
+def test_values_the_runtime_cannot_use_are_refused(text: str, words: str) -> None:
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        parse_scenario(text, source="s.toml")

@@ -62,7 +62,7 @@ class MetaSpec:
     duration_s: float = _num(240.0, gt=0.0)
     policy: str = "weighted"
     p_max: float = _num(100.0, gt=0.0)
-    physics_hz: float = _num(100.0, gt=0.0)
+    physics_hz: float = _num(100.0, ge=1.0, le=10000.0)
     snapshot_hz: float = _num(10.0, gt=0.0, le=10.0)
 
 
@@ -222,7 +222,7 @@ class EffectorsSpec:
 @dataclass(frozen=True)
 class CruiseSpec:
     rate_hz: float = _num(2.0, gt=0.0)
-    lifetime_s: float = _num(1.5, gt=0.0)
+    lifetime_s: float = _num(1.5, ge=0.001)
     latency_ms: float = _num(0.0, ge=0.0)
     phase_ms: float = _num(0.0, ge=0.0)
     enabled: bool = True
@@ -233,7 +233,7 @@ class CruiseSpec:
 @dataclass(frozen=True)
 class TrackBuoySpec:
     rate_hz: float = _num(5.0, gt=0.0)
-    lifetime_s: float = _num(0.6, gt=0.0)
+    lifetime_s: float = _num(0.6, ge=0.001)
     latency_ms: float = _num(0.0, ge=0.0)
     phase_ms: float = _num(0.0, ge=0.0)
     enabled: bool = True
@@ -248,7 +248,7 @@ class TrackBuoySpec:
 @dataclass(frozen=True)
 class AvoidSpec:
     rate_hz: float = _num(10.0, gt=0.0)
-    lifetime_s: float = _num(0.3, gt=0.0)
+    lifetime_s: float = _num(0.3, ge=0.001)
     latency_ms: float = _num(0.0, ge=0.0)
     phase_ms: float = _num(0.0, ge=0.0)
     enabled: bool = True
@@ -263,7 +263,7 @@ class AvoidSpec:
 @dataclass(frozen=True)
 class WanderSpec:
     rate_hz: float = _num(1.0, gt=0.0)
-    lifetime_s: float = _num(2.5, gt=0.0)
+    lifetime_s: float = _num(2.5, ge=0.001)
     latency_ms: float = _num(0.0, ge=0.0)
     phase_ms: float = _num(0.0, ge=0.0)
     enabled: bool = True
@@ -274,7 +274,7 @@ class WanderSpec:
 @dataclass(frozen=True)
 class DockBehaviorSpec:
     rate_hz: float = _num(2.0, gt=0.0)
-    lifetime_s: float = _num(1.2, gt=0.0)
+    lifetime_s: float = _num(1.2, ge=0.001)
     latency_ms: float = _num(0.0, ge=0.0)
     phase_ms: float = _num(0.0, ge=0.0)
     enabled: bool = True
@@ -290,7 +290,7 @@ class DockBehaviorSpec:
 @dataclass(frozen=True)
 class KeepInCanalSpec:
     rate_hz: float = _num(4.0, gt=0.0)
-    lifetime_s: float = _num(0.5, gt=0.0)
+    lifetime_s: float = _num(0.5, ge=0.001)
     latency_ms: float = _num(0.0, ge=0.0)
     phase_ms: float = _num(0.0, ge=0.0)
     enabled: bool = True
