@@ -106,10 +106,14 @@ def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
     rows: list[Any] = []
     if has_map:  # the canal is long and narrow: a full-width strip on top
         rows.append(rrb.Spatial2DView(name="canal", origin="/map"))
-    rows.append(rrb.Horizontal(*plots) if len(plots) > 1 else plots[0])
+    shares = [1.0] if has_map else []
+    if plots:  # a log from elsewhere may have no effector
+        rows.append(rrb.Horizontal(*plots) if len(plots) > 1 else plots[0])
+        shares.append(2.0)
     rows.append(rrb.Tabs(*tabs))
+    shares.append(1.5)
     return rrb.Blueprint(
-        rrb.Vertical(*rows, row_shares=([1] if has_map else []) + [2, 1.5]),
+        rrb.Vertical(*rows, row_shares=shares),
         collapse_panels=True,
     )
 
