@@ -165,9 +165,7 @@ def loo_generic(log: object, prep: Prepared, effector: str, policy: Policy, base
     return out
 
 
-def shapley_generic(
-    log: object, effector: str, policy: Policy, behaviors: list[str]
-) -> np.ndarray:
+def shapley_generic(log: object, effector: str, policy: Policy, behaviors: list[str]) -> np.ndarray:
     """Exact Shapley values by one replay per coalition (the others' votes dropped)."""
     nb = len(behaviors)
     mem = coalitions(nb)
