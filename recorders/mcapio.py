@@ -89,6 +89,8 @@ class ChunkedWriter:
         self._t_min: int | None = None
         self._t_max = 0
         self._last_flush = time.monotonic()
+        self._interval_ns = round(flush_interval_s * 1e9) if flush_interval_s < 1e9 else 2**62
+        self._next_check = -(2**62)
         self._rb = RecordBuilder()
         self._pos = 0
         self.finished = False
@@ -159,11 +161,15 @@ class ChunkedWriter:
             self._chunk_start = self._chunk_end = log_time
         elif log_time < self._chunk_start:
             self._chunk_start = log_time
-        # the wall clock is read every 16 messages only: it costs as much as the rest
-        if len(buf) >= self.chunk_size or (
-            not n & 15 and time.monotonic() - self._last_flush >= self.flush_interval_s
-        ):
+        # the wall clock is read every 16 messages only (it costs as much as the rest), and
+        # whenever the log's own clock has moved on by the flush interval, so that a slow
+        # real-time robot (a few messages a second) is flushed about every second too
+        if len(buf) >= self.chunk_size:
             self.close_chunk()
+        elif not n & 15 or log_time >= self._next_check:
+            self._next_check = log_time + self._interval_ns
+            if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                self.close_chunk()
 
     def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
         header = MESSAGE_HEADER.pack(

@@ -168,3 +168,24 @@ def test_a_damaged_file_is_one_clear_line_never_a_traceback(tmp_path: Path) -> N
             )
             if res.exit_code != 0:
                 assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+
+
+def test_a_slow_real_time_robot_is_flushed_about_every_second(tmp_path: Path) -> None:
+    """3 messages a second on the wall clock: chunks close about every second, not every 16
+    messages, so a crash loses about a second at most."""
+    from conftest import Fixed
+    from mcap.reader import make_reader
+
+    from bbs_replay import Agent, Ballot, Effector, hz, millis
+    from recorders.recorder import McapRecorder
+
+    path = tmp_path / "slow.mcap"
+    agent = Agent().add(
+        Fixed("b", hz(1), [Ballot("speed", 1.0, 1.0, millis(900))]), Effector("speed", hz(2))
+    )
+    with McapRecorder(path, flush_interval_s=1.0) as rec:
+        agent.run(millis(2600), sinks=[rec], clock="wall")
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None
+    assert len(summary.chunk_indexes) >= 2
