@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text()
 
@@ -35,3 +37,28 @@ def test_ci_runs_the_readme_test_command() -> None:
     assert ".venv/bin/python -m pytest" in test_cmd
     assert ".venv/bin/python -m pytest" in ci
     assert '-e ".[test]"' in test_cmd and '-e ".[test]"' in ci
+
+
+def test_the_readme_command_tour_runs_as_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every `bbs ...` line of the command-line tour, in order, in a fresh directory."""
+    import shlex
+
+    from click.testing import CliRunner
+
+    from bbs_replay.cli import main
+
+    tour = README.split("## Tour of the command line", 1)[1]
+    block = re.search(r"```sh\n(.*?)```", tour, flags=re.S)
+    assert block is not None
+    lines = [ln.split("#", 1)[0].strip() for ln in block.group(1).splitlines()]
+    commands = [shlex.split(ln)[1:] for ln in lines if ln.startswith("bbs ")]
+    assert len(commands) >= 6
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    for args in commands:
+        res = runner.invoke(main, args)
+        assert res.exit_code == 0, (args, res.output, res.stderr)
+    assert (tmp_path / "run.mcap").exists() and (tmp_path / "run.rrd").exists()
+    assert (tmp_path / "ticks.parquet").exists()
