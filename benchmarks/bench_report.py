@@ -26,7 +26,6 @@ import json
 import sys
 import tempfile
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -86,15 +85,6 @@ def write_log(path: Path, n_votes: int) -> int:
     return int(v.height)
 
 
-def best_of(fn: Callable[[], Any], repeat: int) -> tuple[float, Any]:
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--votes", type=int, default=1_000_000)
@@ -112,6 +102,7 @@ def main() -> None:
         write_log(path, args.votes)
         if not args.json:
             print(f"wrote {path} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    best_of = _bench_replay().best_of
     t_load, log = best_of(lambda: load(path), args.repeats)
     t_report, rep = best_of(lambda: build_report(log), args.repeats)
     t_render, _ = best_of(lambda: render(rep), args.repeats)
