@@ -290,76 +290,42 @@ def _effectors(
         out = outputs.get(e)
         if out is not None and out.height:
             t = out["t_ns"].to_numpy()
-            rec.log(
-                f"{base}/output",
-                rr.SeriesLines(names="live output", colors=[(250, 250, 250)], widths=2.5),
-                static=True,
-            )
-            _send(
-                rec,
-                log,
-                f"{base}/output",
-                t,
-                rr.Scalars.columns(scalars=out["value"].to_numpy()),
-                paths,
-            )
+            white = rr.SeriesLines(names="live output", colors=[(250, 250, 250)], widths=2.5)
+            _series(rec, log, f"{base}/output", t, out["value"].to_numpy(), white, paths)
             modes = out["mode"].replace_strict(mode_code, default=0, return_dtype=pl.Int64)
             codes = modes.to_numpy().astype(np.float64)
-            rec.log(f"{base}/mode", rr.SeriesLines(names=f"{e} mode"), static=True)
-            _send(rec, log, f"{base}/mode", t, rr.Scalars.columns(scalars=codes), paths)
-            rec.log(
-                f"{base}/override",
-                rr.SeriesLines(names=f"{e} override", colors=[(220, 30, 30)]),
-                static=True,
-            )
+            style = rr.SeriesLines(names=f"{e} mode")
+            _series(rec, log, f"{base}/mode", t, codes, style, paths)
             over = (codes == float(Mode.OVERRIDE)).astype(np.float64)
-            _send(rec, log, f"{base}/override", t, rr.Scalars.columns(scalars=over), paths)
+            style = rr.SeriesLines(names=f"{e} override", colors=[(220, 30, 30)])
+            _series(rec, log, f"{base}/override", t, over, style, paths)
         for p, reps in replays.items():
             rep = reps.get(e)
-            if rep is None or not len(rep.value):
-                continue
-            rec.log(
-                f"{base}/replay/{p}", rr.SeriesLines(names=f"replay: {p}", widths=1.5), static=True
-            )
-            _send(
-                rec,
-                log,
-                f"{base}/replay/{p}",
-                rep.t_ns,
-                rr.Scalars.columns(scalars=rep.value),
-                paths,
-            )
+            if rep is not None and len(rep.value):
+                style = rr.SeriesLines(names=f"replay: {p}", widths=1.5)
+                _series(rec, log, f"{base}/replay/{p}", rep.t_ns, rep.value, style, paths)
         for b in behaviors:
             df = votes.get((e, b))
             if df is None or not df.height:
                 continue
             t = df["arrival_ns"].to_numpy()
-            rec.log(
-                f"{base}/votes/{b}",
-                rr.SeriesPoints(names=b, colors=[color[b]], marker_sizes=2.0),
-                static=True,
-            )
-            _send(
-                rec,
-                log,
-                f"{base}/votes/{b}",
-                t,
-                rr.Scalars.columns(scalars=df["value"].to_numpy()),
-                paths,
-            )
-            rec.log(
-                f"{base}/priority/{b}",
-                rr.SeriesPoints(names=f"{e}/{b}", colors=[color[b]], marker_sizes=2.0),
-                static=True,
-            )
-            _send(
-                rec,
-                log,
-                f"{base}/priority/{b}",
-                t,
-                rr.Scalars.columns(scalars=df["priority"].to_numpy()),
-                paths,
-            )
+            for sub, col, label in (("votes", "value", b), ("priority", "priority", f"{e}/{b}")):
+                dots = rr.SeriesPoints(names=label, colors=[color[b]], marker_sizes=2.0)
+                _series(rec, log, f"{base}/{sub}/{b}", t, df[col].to_numpy(), dots, paths)
+
+
+def _series(
+    rec: rr.RecordingStream,
+    log: RunLog,
+    entity: str,
+    t: np.ndarray,
+    values: np.ndarray,
+    style: Any,
+    paths: list[str],
+) -> None:
+    """A time series: its style (static) and its scalars by columns."""
+    rec.log(entity, style, static=True)
+    _send(rec, log, entity, t, rr.Scalars.columns(scalars=values), paths)
 
 
 def _behaviors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
