@@ -123,6 +123,19 @@ def corrupt_as_log_error(path: str | Path) -> Iterator[None]:
         raise LogError(f"{path}: damaged MCAP file ({type(err).__name__}: {err})") from err
 
 
+def _schema_or_channel(s: Scan, opcode: int, body: memoryview) -> bool:
+    """Keep a Schema or Channel record; False for any other record."""
+    if opcode == Opcode.SCHEMA:
+        sc = _parse(Schema, body)
+        s.schemas[sc.id] = sc
+    elif opcode == Opcode.CHANNEL:
+        ch = _parse(Channel, body)
+        s.channels[ch.id] = ch
+    else:
+        return False
+    return True
+
+
 def _read_summary(s: Scan) -> bool:
     """Use the footer and summary section; False if the file has none (or a broken one)."""
     d = s.data
@@ -141,12 +154,8 @@ def _read_summary(s: Scan) -> bool:
     while pos < fpos:
         opcode, length = _HDR.unpack_from(d, pos)
         body = memoryview(d)[pos + 9 : pos + 9 + length]
-        if opcode == Opcode.SCHEMA:
-            sc = _parse(Schema, body)
-            s.schemas[sc.id] = sc
-        elif opcode == Opcode.CHANNEL:
-            ch = _parse(Channel, body)
-            s.channels[ch.id] = ch
+        if _schema_or_channel(s, opcode, body):
+            pass
         elif opcode == Opcode.CHUNK_INDEX:
             chunk_indexes.append(_parse(ChunkIndex, body))
         elif opcode == Opcode.METADATA_INDEX:
@@ -206,12 +215,8 @@ def _walk(s: Scan) -> None:
             s.whole, s.cut_at, s.cut_in = False, pos, Opcode(opcode).name.lower().replace("_", " ")
             break
         body = memoryview(d)[pos + 9 : end]
-        if opcode == Opcode.SCHEMA:
-            sc = _parse(Schema, body)
-            s.schemas[sc.id] = sc
-        elif opcode == Opcode.CHANNEL:
-            ch = _parse(Channel, body)
-            s.channels[ch.id] = ch
+        if _schema_or_channel(s, opcode, body):
+            pass
         elif opcode == Opcode.METADATA:
             md = _parse(Metadata, body)
             s.metadata[md.name] = dict(md.metadata)
