@@ -23,7 +23,17 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % _TWO_PI - math.pi
 
 
-class Camera(Sensor):
+class _SimSensor(Sensor):
+    """A sensor of the canal world, scheduled by its scenario section (rate, phase, jitter)."""
+
+    def __init__(self, name: str, world: CanalWorld, spec: CameraSpec | PositionSpec | SonarSpec):
+        super().__init__(
+            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
+        )
+        self.world = world
+
+
+class Camera(_SimSensor):
     """Blob finder: buoys (within ``range_m``) and the dock (within ``dock_range_m``) inside
     the field of view. Per blob: ``bearing`` (rad), ``range`` (m), ``size`` (apparent angular
     size, rad) and ``color``; each is detected with probability ``p_detect`` falling to half
@@ -38,10 +48,7 @@ class Camera(Sensor):
     }
 
     def __init__(self, name: str, world: CanalWorld, spec: CameraSpec) -> None:
-        super().__init__(
-            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
-        )
-        self.world = world
+        super().__init__(name, world, spec)
         self.half_fov = math.radians(spec.fov_deg) / 2
         self.spec = spec
         self.bearing_sd = math.radians(spec.bearing_noise_deg)
@@ -84,7 +91,7 @@ class Camera(Sensor):
         }
 
 
-class Position(Sensor):
+class Position(_SimSensor):
     """Position fix: ``x``, ``y`` (m), ``heading`` (rad), ``speed`` (m/s through the water),
     each with Gaussian noise."""
 
@@ -96,10 +103,7 @@ class Position(Sensor):
     }
 
     def __init__(self, name: str, world: CanalWorld, spec: PositionSpec) -> None:
-        super().__init__(
-            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
-        )
-        self.world = world
+        super().__init__(name, world, spec)
         self.spec = spec
         self.heading_sd = math.radians(spec.heading_noise_deg)
 
@@ -116,7 +120,7 @@ class Position(Sensor):
         }
 
 
-class Sonar(Sensor):
+class Sonar(_SimSensor):
     """A fan of ``beams`` beams spread evenly over ``fan_deg`` around the bow; each gives the
     range (m) to the nearest bank or obstacle along it, ``range_m`` if nothing is nearer.
     Gaussian range noise; a beam drops out (reads ``range_m``) with probability
@@ -128,10 +132,7 @@ class Sonar(Sensor):
     }
 
     def __init__(self, name: str, world: CanalWorld, spec: SonarSpec) -> None:
-        super().__init__(
-            name, hz(spec.rate_hz), phase_ns=millis(spec.phase_ms), jitter_ns=millis(spec.jitter_ms)
-        )
-        self.world = world
+        super().__init__(name, world, spec)
         self.spec = spec
         half = math.radians(spec.fan_deg) / 2
         n = spec.beams
