@@ -17,7 +17,7 @@ from __future__ import annotations
 import heapq
 import random
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
 from ._version import __version__
@@ -392,8 +392,3 @@ class _Run:
         self.summary.faults[name] = self.summary.faults.get(name, 0) + 1
         self.emit_event(EventKind.FAULT, name, f"{type(err).__name__}: {err}")
 
-
-def readings_value(readings: Mapping[str, Reading | None], sensor: str, field: str) -> Any:
-    """The latest value of ``sensor.field``, or ``None`` if the sensor has not sampled yet."""
-    r = readings.get(sensor)
-    return None if r is None else r.data.get(field)

@@ -109,6 +109,7 @@ def test_a_vote_is_live_at_arrival_and_dead_at_arrival_plus_lifetime(
     assert ls.live(arrival) == [v]
     assert ls.live(arrival + life - 1) == [v]
     assert ls.live(arrival + life) == []
+    assert v.is_live(arrival) and not v.is_live(v.expires_ns) and v.expires_ns == arrival + life
 
 
 def test_without_supersede_every_live_vote_of_a_behavior_counts() -> None:
