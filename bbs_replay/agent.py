@@ -235,6 +235,9 @@ class _Run:
             for c in (*self.sensors, *self.behaviors, *self.effectors):
                 c.setup()
                 started.append(c)
+            # the world's optional hooks, looked up once rather than at every physics step
+            snapshot = getattr(world, "snapshot", None)
+            done = getattr(world, "done", None)
             if world is not None and hasattr(world, "reset"):
                 world.reset(self.seed)
             self.emit_event(EventKind.STARTED, "agent", f"policy={agent.policy_name}")
@@ -280,11 +283,11 @@ class _Run:
                 elif cls == _WORLD:
                     assert world is not None
                     world.step(t, self.physics_period_ns)
-                    snap = world.snapshot(t) if hasattr(world, "snapshot") else None
+                    snap = snapshot(t) if snapshot is not None else None
                     if snap is not None:
                         for s in self.sinks:
                             s.world(t, snap)
-                    if hasattr(world, "done") and world.done():
+                    if done is not None and done():
                         stopped_early = True
                         break
                     self.push(t + self.physics_period_ns, _WORLD, 0, 0)
