@@ -65,8 +65,7 @@ def log_window(log: Any) -> Window:
     start = int(log.start_ns)
     last = int(log.end_ns)
     planned = start + int(log.config.duration_ns)
-    periods = [int(c.get("period_ns", 0)) for c in log.config.agent.get("components", [])]
-    if last < planned <= last + max(periods, default=0):
+    if last < planned <= last + log.config.longest_period_ns():
         return Window(start, planned)
     return Window(start, max(last + 1, start + 1))
 

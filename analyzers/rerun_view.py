@@ -29,7 +29,7 @@ import rerun.blueprint as rrb
 
 from bbs_replay.records import Mode
 from bbs_replay.replay import prepare, replay_log
-from recorders.runlog import RunLog
+from bbs_replay.runlog import RunLog
 
 TIMELINE = "time"
 _COLORS = {
@@ -353,10 +353,9 @@ def _switches(log: RunLog) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     its enabled/disabled events."""
     ev = log.events.filter(pl.col("kind").is_in(["enabled", "disabled"]))
     out = {}
-    for comp in log.config.components("behavior"):
-        b = str(comp["name"])
+    for b, comp in log.config.behaviors.items():
         mine = ev.filter(pl.col("component") == b)
-        first = 1.0 if comp.get("enabled", True) else 0.0
+        first = 1.0 if comp.enabled else 0.0
         if mine.height or first == 0.0:
             t = np.concatenate([[log.config.start_ns], mine["t_ns"].to_numpy()]).astype(np.int64)
             on = np.concatenate([[first], (mine["kind"] == "enabled").to_numpy().astype(float)])

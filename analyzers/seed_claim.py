@@ -27,22 +27,13 @@ import numpy as np
 
 from bbs_replay.replay import Prepared
 
-from .influence import NS, Window, vote_stats
+from .influence import Window, vote_stats
 from .ticks import TickWeights, tick_weights
 
 POLICIES = ("consume_once", "weighted_accumulate", "weighted")
 ROW_KEYS = ("effector", "behavior", "policy", "rate_hz", "effector_rate_hz", "vote_rate_hz",
             "mean_lifetime_s", "presence", "weight_share", "votes_per_tick",
             "share_vs_weighted")  # fmt: skip
-
-
-def _rates(log: Any) -> dict[str, float]:
-    out = {}
-    for c in log.config.agent.get("components", []):
-        p = c.get("period_ns")
-        if isinstance(p, int | float) and p > 0:
-            out[str(c["name"])] = NS / float(p)
-    return out
 
 
 def spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
@@ -76,7 +67,7 @@ def seed_claim(
     ``known`` may hold tick weights already computed, by ``(effector, policy)`` (``weighted``
     ones only if computed with supersede)."""
     known = known or {}
-    rates = _rates(log)
+    rates = log.config.rates_hz()
     prep_w = dataclasses.replace(prep, supersede=True)
     rows: list[dict[str, Any]] = []
     summary: list[dict[str, Any]] = []

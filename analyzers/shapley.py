@@ -24,7 +24,8 @@ import math
 import numpy as np
 
 from bbs_replay.fusion import Policy
-from bbs_replay.replay import EffectorSpec, Prepared, SlotTable, WhatIf, fuse_slots, replay_log
+from bbs_replay.replay import Prepared, SlotTable, WhatIf, fuse_slots, replay_log
+from bbs_replay.runlog import EffectorSpec
 
 #: the most behaviors per effector for which exact Shapley values are computed (2^n coalitions)
 MAX_SHAPLEY = 10

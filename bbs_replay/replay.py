@@ -25,9 +25,10 @@ import numpy as np
 import polars as pl
 
 from .errors import ConfigError, PolicyError
-from .fusion import FuseContext, Fusion, Idle, LiveSet, Policy, finish, get_policy, run_policy
+from .fusion import FuseContext, Fusion, LiveSet, Policy, finish, get_policy, run_policy
 from .fusion import weighted as _weighted
 from .records import Mode
+from .runlog import EffectorSpec
 from .vote import Vote
 
 OPEN_LOOP_NOTE = (
@@ -38,25 +39,6 @@ OPEN_LOOP_NOTE = (
 
 Engine = Literal["auto", "generic", "batch"]
 _I64_MIN = np.iinfo(np.int64).min
-
-
-@dataclass(frozen=True)
-class EffectorSpec:
-    """An effector's range and idle rule, from the log's agent JSON."""
-
-    name: str
-    lo: float
-    hi: float
-    idle: Idle
-
-    @classmethod
-    def from_json(cls, comp: Mapping[str, Any]) -> EffectorSpec:
-        return cls(
-            str(comp["name"]),
-            float(comp.get("lo", -math.inf)),
-            float(comp.get("hi", math.inf)),
-            Idle.from_json(comp.get("idle", {"rule": "hold", "value": 0.0})),
-        )
 
 
 @dataclass
@@ -560,14 +542,6 @@ def _np_bound(x: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
 # --------------------------------------------------------------------------- whole logs
 
 
-def effector_specs(agent: Mapping[str, Any]) -> dict[str, EffectorSpec]:
-    return {
-        str(c["name"]): EffectorSpec.from_json(c)
-        for c in agent["components"]
-        if c.get("kind") == "effector"
-    }
-
-
 @dataclass
 class Prepared:
     """A log's votes after what-if changes, grouped per effector and behavior, with each
@@ -599,7 +573,7 @@ def prepare(
         behaviors = set(cfg.behavior_names()) | set(log.votes["behavior"].unique().to_list())
         what_if.check(behaviors, cfg.p_max)
     votes = what_if.apply(log.votes, cfg.p_max)
-    specs = effector_specs(cfg.agent)
+    specs = cfg.effectors
     names = list(effectors) if effectors is not None else list(specs)
     for e in names:
         if e not in specs:

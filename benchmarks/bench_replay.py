@@ -22,7 +22,7 @@ import numpy as np
 import polars as pl
 
 from bbs_replay.replay import replay_log
-from recorders.runlog import OUTPUT_SCHEMA, RunConfig, RunLog, events_frame, votes_frame
+from bbs_replay.runlog import OUTPUT_SCHEMA, RunConfig, RunLog, events_frame, votes_frame
 
 NS = 1_000_000_000
 P_MAX = 100.0

@@ -26,7 +26,7 @@ def __getattr__(name: str) -> Any:  # lazy: importing the package stays cheap
 
         return summarize
     if name in ("RunConfig", "RunLog"):
-        from . import runlog
+        from bbs_replay import runlog
 
         return getattr(runlog, name)
     raise AttributeError(f"module 'recorders' has no attribute {name!r}")

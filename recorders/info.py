@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 
 from bbs_replay.errors import LogError
+from bbs_replay.runlog import BehaviorSpec, EffectorSpec, RunConfig, SensorSpec
 
 from .mcapscan import Scan, corrupt_as_log_error, iter_batches, iter_log_times, scan
 from .reader import recovery_note
-from .runlog import RunConfig
 
 MISSION_KEYS = ("buoys_passed", "buoys_total", "collisions", "docked")
 
@@ -137,9 +137,9 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
     mission_out.update({k: v for k, v in mission.items() if k not in mission_out})
     span = info["duration_s"]
     components = []
-    for c in config.agent["components"]:
-        name, kind = str(c.get("name")), str(c.get("kind"))
-        period = int(c.get("period_ns") or 0)
+    for c in config.specs:
+        name, period = c.name, c.period_ns
+        kind = {SensorSpec: "sensor", BehaviorSpec: "behavior", EffectorSpec: "effector"}[type(c)]
         if kind == "sensor":
             topics = [f"/bbs/sensors/{name}"]
         elif kind == "effector":

@@ -29,10 +29,7 @@ from google.protobuf.descriptor_pool import DescriptorPool
 from mcap_protobuf.decoder import DecoderFactory
 
 from bbs_replay.errors import LogError
-
-from . import wire
-from .mcapscan import Batch, Scan, corrupt_as_log_error, scan
-from .runlog import (
+from bbs_replay.runlog import (
     EVENT_SCHEMA,
     FORMAT_VERSION,
     OUTPUT_SCHEMA,
@@ -40,6 +37,9 @@ from .runlog import (
     RunConfig,
     RunLog,
 )
+
+from . import wire
+from .mcapscan import Batch, Scan, corrupt_as_log_error, scan
 
 VOTE_PREFIX = "/bbs/votes/"
 OUTPUT_PREFIX = "/bbs/effectors/"
@@ -488,9 +488,7 @@ class _Loader:
         readings: dict[str, pl.DataFrame] = {}
         boat_rows: list[dict[str, Any]] = []
         mover_rows: list[dict[str, Any]] = []
-        sensor_fields = {
-            str(c["name"]): dict(c.get("fields", {})) for c in self.config.components("sensor")
-        }
+        sensor_fields = {name: dict(c.fields) for name, c in self.config.sensors.items()}
         for cid, topic in self.other_ch.items():
             rows = self.others[cid]
             if not rows:

@@ -25,11 +25,11 @@ from typing import IO, Any
 
 from bbs_replay.errors import ConfigError, LogError
 from bbs_replay.records import EffectorOutput, Event, Reading
+from bbs_replay.runlog import RunConfig, strict_json
 from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
 from bbs_replay.vote import Vote
 
 from .mcapio import ChunkedWriter
-from .runlog import RunConfig, strict_json
 from .schemas import (
     EFFECTOR_OUTPUT,
     EVENT,

@@ -5,8 +5,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 from bbs_replay import MemorySink
+from bbs_replay.runlog import RunLog, from_memory
 from bbs_replay.sim import load_scenario, simulate
-from recorders.runlog import RunLog, from_memory
 
 
 @lru_cache(maxsize=1)

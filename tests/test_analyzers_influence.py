@@ -13,7 +13,7 @@ from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, se
 from bbs_replay.errors import ConfigError
 from bbs_replay.fusion import get_policy
 from bbs_replay.replay import prepare
-from recorders.runlog import RunLog, from_memory
+from bbs_replay.runlog import RunLog, from_memory
 
 TOL = 1e-9
 

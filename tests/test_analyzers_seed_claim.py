@@ -14,7 +14,7 @@ from analyzers.report import build_report
 from analyzers.seed_claim import seed_claim, spearman
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.replay import prepare
-from recorders.runlog import RunLog, from_memory
+from bbs_replay.runlog import RunLog, from_memory
 
 
 @pytest.fixture

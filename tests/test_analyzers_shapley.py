@@ -14,7 +14,7 @@ from analyzers.influence import analyze_effector, influence
 from analyzers.shapley import coalitions, shapley_matrix, shapley_slots
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.replay import WhatIf, fuse_slots, prepare, replay_log
-from recorders.runlog import RunLog, from_memory
+from bbs_replay.runlog import RunLog, from_memory
 
 TOL = 1e-9
 

@@ -14,9 +14,9 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.writer import CompressionType, IndexType, Writer
 
 from bbs_replay import MemorySink, seconds
+from bbs_replay.runlog import from_memory
 from recorders import synthetic
 from recorders.reader import load
-from recorders.runlog import from_memory
 
 F = descriptor_pb2.FieldDescriptorProto
 

@@ -18,10 +18,10 @@ from mcap.stream_reader import StreamReader
 
 from bbs_replay import MemorySink, seconds
 from bbs_replay.cli import main
+from bbs_replay.runlog import from_memory
 from recorders import synthetic
 from recorders.reader import load
 from recorders.recorder import McapRecorder
-from recorders.runlog import from_memory
 
 RECORDER = """
 import sys

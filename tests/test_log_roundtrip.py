@@ -14,10 +14,10 @@ import polars as pl
 import pytest
 
 from bbs_replay import MemorySink, RunSummary, seconds
+from bbs_replay.runlog import from_memory
 from recorders import synthetic
 from recorders.reader import load
 from recorders.recorder import McapRecorder
-from recorders.runlog import from_memory
 from recorders.schemas import bbs_file, proto_text
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from bbs_replay import FuseContext, Idle, Mode, Vote, get_policy
-from bbs_replay.replay import EffectorSpec, replay_effector
-from recorders.runlog import votes_frame
+from bbs_replay.replay import replay_effector
+from bbs_replay.runlog import EffectorSpec, votes_frame
 
 MS = 1_000_000
 P_MAX = 10.0

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.replay import compare, replay_log
-from recorders.runlog import RunLog, from_memory
+from bbs_replay.runlog import RunLog, from_memory
 
 P_MAX = 50.0
 

@@ -16,10 +16,10 @@ import polars as pl
 import pytest
 
 from bbs_replay.replay import compare, prepare, replay_log
+from bbs_replay.runlog import from_memory
 from bbs_replay.sim import parse_scenario, simulate
 from bbs_replay.sinks import MemorySink
 from recorders.reader import load
-from recorders.runlog import from_memory
 
 LOGS = Path(__file__).resolve().parents[1] / "fixtures" / "logs"
 GOLDEN = json.loads((LOGS / "golden_replay.json").read_text())

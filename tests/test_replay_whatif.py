@@ -8,7 +8,7 @@ from conftest import Fixed
 
 from bbs_replay import Agent, Ballot, ConfigError, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.replay import WhatIf, compare, outputs_frame, replay_log
-from recorders.runlog import RunLog, from_memory
+from bbs_replay.runlog import RunLog, from_memory
 
 
 def two_behavior_log(duration_s: float = 2.0) -> RunLog:

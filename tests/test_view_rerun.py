@@ -13,9 +13,9 @@ from click.testing import CliRunner
 
 from bbs_replay import MemorySink
 from bbs_replay.cli import main
+from bbs_replay.runlog import from_memory
 from bbs_replay.sim import build, load_scenario
 from recorders.recorder import McapRecorder
-from recorders.runlog import from_memory
 
 # the rerun command installed by rerun-sdk beside this interpreter (the venv need not be active)
 RERUN = (

@@ -3,6 +3,11 @@
 The MCAP reader (``recorders.reader``) and :func:`from_memory` (for tests and the Python API)
 both produce a :class:`RunLog`. Frames are polars, with the fixed schemas below; votes are
 sorted by ``(arrival_ns, seq)``, outputs by ``t_ns`` (effectors in agent order within a tick).
+
+It lives in the core, below the replayer and the analyzers, so that they take a typed log;
+the file format that fills it lives above, in ``recorders``. The agent description is parsed
+once, into :class:`SensorSpec`, :class:`BehaviorSpec` and :class:`EffectorSpec` records
+(:attr:`RunConfig.sensors` and friends); nothing else picks the agent JSON apart.
 """
 
 from __future__ import annotations
@@ -15,8 +20,9 @@ from typing import Any
 
 import polars as pl
 
-from bbs_replay.errors import LogError
-from bbs_replay.sinks import MemorySink, RunInfo
+from .errors import BBSError, LogError
+from .fusion import Idle
+from .sinks import MemorySink, RunInfo
 
 FORMAT_VERSION = "1"
 
@@ -71,6 +77,106 @@ def strict_json(obj: Any, default: Any = None) -> str:
     return json.dumps(clean(obj), sort_keys=True, allow_nan=False)
 
 
+@dataclass(frozen=True, slots=True)
+class SensorSpec:
+    """A sensor of the logged agent: its schedule and declared fields (name to type)."""
+
+    name: str
+    period_ns: int = 0
+    phase_ns: int = 0
+    jitter_ns: int = 0
+    fields: Mapping[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, slots=True)
+class BehaviorSpec:
+    """A behavior of the logged agent: its schedule, the sensors it reads, its latency and
+    what happens when it faults."""
+
+    name: str
+    period_ns: int = 0
+    phase_ns: int = 0
+    jitter_ns: int = 0
+    sensors: tuple[str, ...] = ()
+    latency_ns: int = 0
+    on_fault: str = "disable"
+    enabled: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class EffectorSpec:
+    """An effector of the logged agent: its range, idle rule and schedule."""
+
+    name: str
+    lo: float = -math.inf
+    hi: float = math.inf
+    idle: Idle = field(default_factory=Idle.hold)
+    period_ns: int = 0
+    phase_ns: int = 0
+    jitter_ns: int = 0
+
+
+ComponentSpec = SensorSpec | BehaviorSpec | EffectorSpec
+
+
+def parse_components(agent: Mapping[str, Any], source: str = "log") -> list[ComponentSpec]:
+    """The agent JSON's ``components``, typed; unknown kinds are skipped (an open set) and
+    a malformed entry is a :class:`LogError` naming the component and the field."""
+    comps = agent.get("components")
+    if not isinstance(comps, list):
+        raise LogError(f"{source}: metadata bbs.run.agent has no 'components' list")
+    out: list[ComponentSpec] = []
+    for i, c in enumerate(comps):
+        if not isinstance(c, Mapping):
+            raise LogError(f"{source}: bbs.run.agent.components[{i}] is not an object")
+        name = c.get("name")
+        if not isinstance(name, str):
+            raise LogError(f"{source}: bbs.run.agent.components[{i}].name is {name!r}")
+        where = f"{source}: bbs.run.agent component {name!r}"
+
+        def num(key: str, conv: Any, default: Any, c: Mapping[str, Any] = c, w: str = where) -> Any:
+            raw = c.get(key, default)
+            if raw is None:
+                raw = default
+            try:
+                if isinstance(raw, bool):
+                    raise TypeError
+                return conv(raw)
+            except (TypeError, ValueError, OverflowError) as err:
+                raise LogError(f"{w}: {key} is not a number: {raw!r}") from err
+
+        sched = {
+            "period_ns": num("period_ns", int, 0),
+            "phase_ns": num("phase_ns", int, 0),
+            "jitter_ns": num("jitter_ns", int, 0),
+        }
+        kind = c.get("kind")
+        if kind == "sensor":
+            fields = c.get("fields", {})
+            if not isinstance(fields, Mapping):
+                raise LogError(f"{where}: fields is not an object")
+            out.append(SensorSpec(name, **sched, fields={str(k): str(v) for k, v in
+                                                        fields.items()}))  # fmt: skip
+        elif kind == "behavior":
+            sensors = c.get("sensors", [])
+            out.append(BehaviorSpec(
+                name, **sched,
+                sensors=tuple(str(x) for x in sensors) if isinstance(sensors, list) else (),
+                latency_ns=num("latency_ns", int, 0),
+                on_fault=str(c.get("on_fault", "disable")),
+                enabled=bool(c.get("enabled", True)),
+            ))  # fmt: skip
+        elif kind == "effector":
+            try:
+                idle = Idle.from_json(c.get("idle", {"rule": "hold", "value": 0.0}))
+            except (BBSError, TypeError, ValueError) as err:
+                raise LogError(f"{where}: idle {c.get('idle')!r} is not "
+                               "{'rule': 'hold'|'fixed', 'value': x}") from err  # fmt: skip
+            out.append(EffectorSpec(name, num("lo", float, -math.inf), num("hi", float, math.inf),
+                                    idle, **sched))  # fmt: skip
+    return out
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """The ``bbs.run`` metadata record, typed. ``agent`` is the agent JSON (design §3)."""
@@ -86,6 +192,24 @@ class RunConfig:
     duration_ns: int
     clock: str = "sim"
     start_ns: int = 0
+    #: the agent's components, typed (parsed from ``agent`` once)
+    specs: tuple[ComponentSpec, ...] = field(default=(), compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.specs:
+            object.__setattr__(self, "specs", tuple(parse_components(self.agent)))
+
+    @property
+    def sensors(self) -> dict[str, SensorSpec]:
+        return {c.name: c for c in self.specs if isinstance(c, SensorSpec)}
+
+    @property
+    def behaviors(self) -> dict[str, BehaviorSpec]:
+        return {c.name: c for c in self.specs if isinstance(c, BehaviorSpec)}
+
+    @property
+    def effectors(self) -> dict[str, EffectorSpec]:
+        return {c.name: c for c in self.specs if isinstance(c, EffectorSpec)}
 
     @classmethod
     def from_run_info(cls, info: RunInfo) -> RunConfig:
@@ -143,8 +267,9 @@ class RunConfig:
         if supersede not in ("true", "false"):
             raise LogError(f"{source}: metadata bbs.run.supersede must be true/false")
         agent = conv("agent", json.loads)
-        if not isinstance(agent, dict) or not isinstance(agent.get("components"), list):
+        if not isinstance(agent, dict):
             raise LogError(f"{source}: metadata bbs.run.agent has no 'components' list")
+        specs = tuple(parse_components(agent, source))
         return cls(
             format_version=get("format_version"),
             package_version=get("package_version", "unknown"),
@@ -157,17 +282,21 @@ class RunConfig:
             duration_ns=conv("duration_ns", int, "0"),
             clock=get("clock", "sim"),
             start_ns=conv("start_ns", int, "0"),
+            specs=specs,
         )
 
-    def components(self, kind: str) -> list[Mapping[str, Any]]:
-        """The agent JSON entries of one kind (``sensor``, ``behavior``, ``effector``)."""
-        return [c for c in self.agent["components"] if c.get("kind") == kind]
-
     def effector_names(self) -> list[str]:
-        return [str(c["name"]) for c in self.components("effector")]
+        return list(self.effectors)
 
     def behavior_names(self) -> list[str]:
-        return [str(c["name"]) for c in self.components("behavior")]
+        return list(self.behaviors)
+
+    def rates_hz(self) -> dict[str, float]:
+        """Each component's configured rate (components with a period only)."""
+        return {c.name: 1e9 / c.period_ns for c in self.specs if c.period_ns > 0}
+
+    def longest_period_ns(self) -> int:
+        return max((c.period_ns for c in self.specs), default=0)
 
 
 @dataclass
