@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from bbs_replay.policies.batch import SlotTable
 from bbs_replay.records import Mode
-from bbs_replay.replay import SlotTable
 
 from .influence import EffectorInfluence, Window
 

@@ -18,8 +18,9 @@ import numpy as np
 import polars as pl
 
 from bbs_replay.errors import ConfigError
-from bbs_replay.fusion import Policy
-from bbs_replay.replay import Prepared, batchable, prepare
+from bbs_replay.policies import Policy
+from bbs_replay.replay import Prepared, prepare, uses_batch
+from bbs_replay.runlog import RunLog
 
 from .shapley import (
     GENERIC_BUDGET,
@@ -57,7 +58,7 @@ class Window:
         return np.asarray((t >= self.start_ns) & (t < self.end_ns))
 
 
-def log_window(log: Any) -> Window:
+def log_window(log: RunLog) -> Window:
     """The whole log ``[start, end)``: ``end`` is the run's configured end (start +
     ``duration_ns``) when the last tick or arrival lies within one longest component period
     of it, else (a run that ended early, e.g. docked, or was interrupted) just after the last
@@ -70,7 +71,7 @@ def log_window(log: Any) -> Window:
     return Window(start, max(last + 1, start + 1))
 
 
-def resolve_window(log: Any, start_ns: int | None = None, end_ns: int | None = None) -> Window:
+def resolve_window(log: RunLog, start_ns: int | None = None, end_ns: int | None = None) -> Window:
     """The window ``[start_ns, end_ns)`` (absolute log times; ``None``: the log's own bound)
     clipped to the log. A window that is empty or lies outside the log is a ConfigError."""
     whole = log_window(log)
@@ -105,7 +106,6 @@ class EffectorInfluence:
 
 
 def analyze_effector(
-    log: Any,
     prep: Prepared,
     effector: str,
     policy: str | Policy,
@@ -119,17 +119,18 @@ def analyze_effector(
     spec = prep.specs[effector]
     note: str | None = None
     phi: np.ndarray | None = None
-    if batchable(pol, prep.supersede):
+    if uses_batch(pol, prep.supersede) and pol.attributes.equation1:
+        # Equation 1 over a slot table: every coalition fused at once (shapley.py)
         table = slot_table(prep, effector)
-        loo = loo_slots(table, spec, prep.p_max, tw.value)
+        loo = loo_slots(table, spec, prep.p_max, tw.value, policy=pol)
         if shapley and nb <= max_shapley:
             phi = shapley_slots(table, spec, prep.p_max)
     else:
         assert tw.value is not None
-        loo = loo_generic(log, prep, effector, pol, tw.value, tw.behaviors)
+        loo = loo_generic(prep, effector, pol, tw.value, tw.behaviors)
         n_votes = sum(len(r) for r in prep.groups[effector].values())
         if shapley and nb <= max_shapley and n_votes * (1 << nb) <= GENERIC_BUDGET:
-            phi = shapley_generic(log, effector, pol, tw.behaviors)
+            phi = shapley_generic(prep, effector, pol, tw.behaviors)
         elif shapley and nb <= max_shapley:
             note = (f"Shapley values under {pol.name!r} on {effector!r} skipped: "
                     f"{1 << nb} replays of {n_votes} votes exceed the budget")  # fmt: skip
@@ -147,7 +148,7 @@ def _mean(x: np.ndarray) -> np.ndarray:
 
 
 def rows_for(
-    ei: EffectorInfluence, log: Any, window: Window, votes: pl.DataFrame | None = None
+    ei: EffectorInfluence, log: RunLog, window: Window, votes: pl.DataFrame | None = None
 ) -> list[dict[str, Any]]:
     """The influence rows of one effector and policy over ``window``."""
     tw = ei.tw
@@ -195,7 +196,7 @@ _STATS: dict[str, Any] = {}
 
 
 def vote_stats(
-    log: Any, effector: str, window: Window, votes: pl.DataFrame | None = None
+    log: RunLog, effector: str, window: Window, votes: pl.DataFrame | None = None
 ) -> dict[str, dict[str, Any]]:
     """Per behavior: votes on ``effector`` arriving in the window, their mean lifetime (s)
     and mean priority. (Computed for every effector at once, and kept for the latest
@@ -223,7 +224,7 @@ def vote_stats(
     return out
 
 
-def event_counts(log: Any, window: Window) -> dict[str, dict[str, int]]:
+def event_counts(log: RunLog, window: Window) -> dict[str, dict[str, int]]:
     """Per component: ``refused_vote`` and ``fault`` events in the window."""
     ev = log.events
     if ev.height == 0:
@@ -240,7 +241,7 @@ def event_counts(log: Any, window: Window) -> dict[str, dict[str, int]]:
 
 
 def influence(
-    log: Any,
+    log: RunLog,
     policy: str | Policy | None = None,
     *,
     window: Window | None = None,
@@ -253,11 +254,11 @@ def influence(
     prep = prepared if prepared is not None else prepare(log, effectors=effectors)
     pol = policy if policy is not None else log.config.policy
     names = list(effectors) if effectors is not None else list(prep.specs)
-    return {e: analyze_effector(log, prep, e, pol, shapley=shapley) for e in names}
+    return {e: analyze_effector(prep, e, pol, shapley=shapley) for e in names}
 
 
 def influence_rows(
-    log: Any,
+    log: RunLog,
     policy: str | Policy | None = None,
     *,
     window: Window | None = None,

@@ -10,8 +10,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from bbs_replay.fusion import get_policy
+from bbs_replay.errors import PolicyError
+from bbs_replay.policies import Policy, get_policy, logged_policy
 from bbs_replay.replay import prepare
+from bbs_replay.runlog import RunLog
 
 from . import effector_stats as es
 from .influence import NS, analyze_effector, resolve_window, rows_for
@@ -22,7 +24,7 @@ from .ticks import slot_table
 
 
 def build_report(
-    log: Any,
+    log: RunLog,
     *,
     policies: Sequence[str] = (),
     start_ns: int | None = None,
@@ -30,21 +32,39 @@ def build_report(
     effectors: Sequence[str] | None = None,
     shapley: bool = True,
     with_seed_claim: bool = True,
+    trust_log_policy: bool = False,
 ) -> dict[str, Any]:
     """The report as plain data (the JSON of ``bbs report``). ``start_ns``/``end_ns`` are
-    absolute log times; the live policy comes first, then ``policies`` (deduplicated)."""
+    absolute log times; the live policy comes first, then ``policies`` (deduplicated).
+
+    ``policies`` are the caller's names (a ``module:function`` among them is imported); the
+    live policy is the log's name, resolved among the built-in and installed policies only
+    unless ``trust_log_policy``. When it cannot be resolved and ``policies`` are given, the
+    report goes on without it and says so."""
     live = log.config.policy
-    pols = list(dict.fromkeys([live, *policies]))
-    resolved = {p: get_policy(p) for p in pols}  # unknown policy: PolicyError, before any work
+    notes: list[str] = []
+    resolved: dict[str, Policy] = {}
+    try:
+        resolved[live] = logged_policy(live, trust=trust_log_policy)
+    except PolicyError as err:
+        if not policies:
+            raise
+        notes.append(f"the live policy is not analyzed: {err}")
+    for p in policies:  # an unknown policy: PolicyError, before any work
+        resolved.setdefault(p, get_policy(p))
+    pols = list(resolved)
+    for p, pol in resolved.items():
+        if pol.attributes.generic:
+            notes.append(f"policy {p!r} declares no attribution: its weight_share, leader and "
+                         f"switches use the generic one ({pol.attributes.describe})")  # fmt: skip
     window = resolve_window(log, start_ns, end_ns)
     prep = prepare(log, effectors=list(effectors) if effectors else None)
     rows: list[dict[str, Any]] = []
     eff_rows: list[dict[str, Any]] = []
-    notes: list[str] = []
     live_results = {}
     for eff in prep.specs:
         for p in pols:
-            ei = analyze_effector(log, prep, eff, resolved[p], shapley=shapley)
+            ei = analyze_effector(prep, eff, resolved[p], shapley=shapley)
             if ei.shapley_note:
                 notes.append(ei.shapley_note)
             rows += rows_for(ei, log, window)

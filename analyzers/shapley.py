@@ -14,7 +14,8 @@ For ``weighted`` with supersede (one slot per behavior) all coalitions are fused
 vectorized over coalitions and ticks: the sums of Equation 1 become the slot table's rows
 summed over each coalition (built by doubling), in blocks of ticks. (These
 sums are not in the replayer's bit-exact order; they agree with it to rounding, about 1e-15.)
-For other policies each coalition is one replay with the other behaviors' votes dropped.
+For other policies each coalition is one replay of the prepared log with only its behaviors'
+votes (:func:`~bbs_replay.replay.replay_prepared`; the log is prepared once).
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ import math
 
 import numpy as np
 
-from bbs_replay.fusion import Policy
-from bbs_replay.replay import Prepared, SlotTable, WhatIf, fuse_slots, replay_log
+from bbs_replay.policies import Policy
+from bbs_replay.policies.batch import SlotTable, override_key
+from bbs_replay.replay import Prepared, fuse_slots, replay_prepared
 from bbs_replay.runlog import EffectorSpec
 
 #: the most behaviors per effector for which exact Shapley values are computed (2^n coalitions)
@@ -52,18 +54,23 @@ def shapley_matrix(nb: int) -> np.ndarray:
 
 
 def loo_slots(
-    table: SlotTable, spec: EffectorSpec, p_max: float, full: np.ndarray | None = None
+    table: SlotTable,
+    spec: EffectorSpec,
+    p_max: float,
+    full: np.ndarray | None = None,
+    *,
+    policy: Policy | None = None,
 ) -> np.ndarray:
     """``|v(all) - v(all without b)|`` per behavior and tick (``fuse_slots`` with masks);
     ``full`` is ``v(all)`` if already fused."""
     nb = len(table.behaviors)
     if full is None:
-        full = fuse_slots(table, spec, p_max).value
+        full = fuse_slots(table, spec, p_max, policy=policy).value
     out = np.zeros((nb, len(table.ticks)))
     for j in range(nb):
         mask = np.ones(nb, dtype=bool)
         mask[j] = False
-        out[j] = np.abs(full - fuse_slots(table, spec, p_max, include=mask).value)
+        out[j] = np.abs(full - fuse_slots(table, spec, p_max, include=mask, policy=policy).value)
     return out
 
 
@@ -123,7 +130,7 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
         over = live & (pri == p_max)
         hit = np.flatnonzero(over.any(axis=0))
         if hit.size:
-            okey = np.where(over[:, hit], table.src[:, a:b][:, hit], -1)
+            okey = override_key(live[:, hit], pri[:, hit], table.src[:, a:b][:, hit], p_max)
             vh = val[:, hit]
             best = np.full((k, hit.size), -1, dtype=np.int64)
             bval = np.zeros((k, hit.size))
@@ -156,25 +163,25 @@ def _clip(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
-def loo_generic(log: object, prep: Prepared, effector: str, policy: Policy, base: np.ndarray,
+def loo_generic(prep: Prepared, effector: str, policy: Policy, base: np.ndarray,
                 behaviors: list[str]) -> np.ndarray:  # fmt: skip
-    """``|v(all) - v(all without b)|`` by replaying with ``WhatIf(drop=(b,))``."""
+    """``|v(all) - v(all without b)|``, one replay per behavior with the others only."""
     out = np.zeros((len(behaviors), len(base)))
     for j, b in enumerate(behaviors):
-        rep = replay_log(log, policy, WhatIf(drop=(b,)), effectors=[effector])[effector]
-        out[j] = np.abs(base - rep.value)
+        rest = [x for x in behaviors if x != b]
+        out[j] = np.abs(base - replay_prepared(prep, effector, policy, behaviors=rest).value)
     return out
 
 
-def shapley_generic(log: object, effector: str, policy: Policy, behaviors: list[str]) -> np.ndarray:
-    """Exact Shapley values by one replay per coalition (the others' votes dropped)."""
+def shapley_generic(prep: Prepared, effector: str, policy: Policy, behaviors: list[str]
+                    ) -> np.ndarray:  # fmt: skip
+    """Exact Shapley values by one replay per coalition (only its behaviors' votes)."""
     nb = len(behaviors)
     mem = coalitions(nb)
     values = []
     for row in mem:
-        drop = tuple(b for b, keep in zip(behaviors, row.tolist(), strict=True) if not keep)
-        values.append(replay_log(log, policy, WhatIf(drop=drop), effectors=[effector])[
-            effector].value)  # fmt: skip
+        keep = [b for b, k in zip(behaviors, row.tolist(), strict=True) if k]
+        values.append(replay_prepared(prep, effector, policy, behaviors=keep).value)
     v = np.vstack(values)
     phi: np.ndarray = shapley_matrix(nb) @ v
     return phi

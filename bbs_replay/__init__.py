@@ -9,17 +9,8 @@ from ._version import __version__
 from .agent import Agent, World
 from .components import Behavior, Component, Effector, Sensor
 from .errors import BBSError, ConfigError, LogError, PolicyError, VoteError
-from .fusion import (
-    FuseContext,
-    Fusion,
-    Idle,
-    LiveSet,
-    Policy,
-    available,
-    get_policy,
-    policy,
-    register,
-)
+from .fusion import FuseContext, Fusion, Idle, LiveSet
+from .policies import Attribution, Policy, available, get_policy, policy, register
 from .records import EffectorOutput, Event, EventKind, Mode, Reading
 from .sinks import BaseSink, MemorySink, RunInfo, RunSummary, Sink
 from .timeutil import NS_PER_S, hz, millis, seconds, to_seconds
@@ -28,6 +19,7 @@ from .vote import Ballot, Vote, check_ballot
 __all__ = [
     "NS_PER_S",
     "Agent",
+    "Attribution",
     "BBSError",
     "Ballot",
     "BaseSink",

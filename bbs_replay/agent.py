@@ -23,7 +23,8 @@ from typing import Any, Protocol
 from ._version import __version__
 from .components import Behavior, Component, Effector, Sensor
 from .errors import ConfigError, PolicyError
-from .fusion import FuseContext, Fusion, LiveSet, Policy, finish, get_policy, run_policy
+from .fusion import FuseContext, Fusion, LiveSet, finish
+from .policies import Policy, get_policy
 from .records import EffectorOutput, Event, EventKind, Mode, Reading
 from .sinks import RunInfo, RunSummary, Sink
 from .vote import Vote, check_ballot
@@ -379,7 +380,7 @@ class _Run:
         ctx = self.ctx[e.name]
         ctx.t_ns = t
         try:
-            fusion = run_policy(self.agent.policy, live, ctx)
+            fusion = self.agent.policy.run(live, ctx)
         except PolicyError as err:
             self.fault(e.name, err)
             fusion = Fusion(None, Mode.IDLE)

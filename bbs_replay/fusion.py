@@ -1,4 +1,5 @@
-"""Fusion: the live-vote set, the policy registry, and the seed's rule (``weighted``).
+"""Fusion's building blocks: a policy's answer, its context, the live-vote set, the override
+rule, the idle rule and the clamp. The policies themselves live in :mod:`bbs_replay.policies`.
 
 A policy is a pure function ``fuse(live, ctx) -> Fusion`` over the live votes of one
 effector at one tick, with no I/O; the only state it may keep is ``ctx.state``, a dict the
@@ -13,23 +14,18 @@ table and add it column by column, bit-identical to this scalar loop.
 
 from __future__ import annotations
 
-import importlib
 import math
 import re
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
-from typing import Any, Literal, Protocol, TypeVar
+from typing import Any, Literal, Protocol
 
-from .errors import ConfigError, PolicyError
+from .errors import ConfigError
 from .records import Mode
 from .vote import Vote
 
+#: the names of components and policies (design §3)
 NAME_RE = re.compile(r"[a-z][a-z0-9_]*\Z")
-ENTRY_POINT_GROUP = "bbs_replay.policies"
-
-LiveRule = Literal["lifetime", "consume_once"]
-F = TypeVar("F", bound=Callable[..., Any])
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,135 +53,6 @@ class FuseContext:
 
 class FuseFn(Protocol):
     def __call__(self, live: Sequence[Vote], ctx: FuseContext, /) -> Fusion | float | None: ...
-
-
-@dataclass(frozen=True)
-class Policy:
-    """A registered fusion policy.
-
-    ``live_rule`` says which votes are live: ``"lifetime"`` (design §2) or ``"consume_once"``
-    (each vote counts at the first tick at or after its arrival only). ``supersede`` forces
-    one slot per behavior on or off; ``None`` follows the run's setting.
-    """
-
-    name: str
-    fuse: FuseFn
-    summary: str
-    live_rule: LiveRule = "lifetime"
-    supersede: bool | None = None
-
-    def uses_supersede(self, run_supersede: bool) -> bool:
-        return run_supersede if self.supersede is None else self.supersede
-
-
-_REGISTRY: dict[str, Policy] = {}
-
-
-def register(policy: Policy) -> Policy:
-    """Add ``policy`` to the registry (names follow ``[a-z][a-z0-9_]*``)."""
-    if not NAME_RE.match(policy.name):
-        raise ConfigError(f"policy name {policy.name!r} must match [a-z][a-z0-9_]*")
-    _REGISTRY[policy.name] = policy
-    return policy
-
-
-def policy(
-    name: str,
-    summary: str,
-    *,
-    live_rule: LiveRule = "lifetime",
-    supersede: bool | None = None,
-) -> Callable[[F], F]:
-    """Decorator form of :func:`register`."""
-
-    def deco(fn: F) -> F:
-        register(Policy(name, fn, summary, live_rule=live_rule, supersede=supersede))
-        return fn
-
-    return deco
-
-
-def available() -> list[Policy]:
-    """Built-in and entry-point policies, by name."""
-    _load_builtins()
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name not in _REGISTRY:
-            try:
-                _REGISTRY[ep.name] = _as_policy(ep.name, ep.load())
-            except Exception:  # a broken plugin must not hide the others
-                continue
-    return [_REGISTRY[k] for k in sorted(_REGISTRY)]
-
-
-def get_policy(spec: str) -> Policy:
-    """Resolve a policy by registry name, entry point name, or ``module:function``."""
-    _load_builtins()
-    if spec in _REGISTRY:
-        return _REGISTRY[spec]
-    if ":" in spec:
-        mod_name, _, attr = spec.partition(":")
-        try:
-            module = importlib.import_module(mod_name)
-        except Exception as err:
-            raise PolicyError(f"policy {spec!r}: cannot import module {mod_name!r}: {err}") from err
-        try:
-            obj = getattr(module, attr)
-        except AttributeError as err:
-            raise PolicyError(f"policy {spec!r}: module {mod_name!r} has no {attr!r}") from err
-        return _as_policy(spec, obj)
-    for ep in entry_points(group=ENTRY_POINT_GROUP, name=spec):
-        try:
-            return _as_policy(spec, ep.load())
-        except Exception as err:
-            raise PolicyError(f"policy {spec!r}: entry point does not load: {err}") from err
-    known = ", ".join(sorted(_REGISTRY))
-    raise PolicyError(f"unknown policy {spec!r} (known: {known}; or use module:function)")
-
-
-def _as_policy(name: str, obj: object) -> Policy:
-    if isinstance(obj, Policy):
-        return obj
-    if callable(obj):
-        doc = (getattr(obj, "__doc__", None) or "user policy").strip().splitlines()[0]
-        return Policy(name, obj, doc)
-    raise PolicyError(f"policy {name!r} is neither a Policy nor a function")
-
-
-def _load_builtins() -> None:
-    # The extra policies live in their own module; importing it registers them.
-    if "weighted_accumulate" not in _REGISTRY:
-        importlib.import_module("bbs_replay.policies")
-
-
-def run_policy(policy: Policy, live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-    """Call ``policy`` and normalize its answer; a raise or a non-finite value becomes a
-    :class:`PolicyError` naming the policy, the effector and the tick."""
-    try:
-        out = policy.fuse(live, ctx)
-    except Exception as err:
-        raise PolicyError(
-            f"policy {policy.name!r} raised on effector {ctx.effector!r} at t={ctx.t_ns} ns: "
-            f"{type(err).__name__}: {err}"
-        ) from err
-    if out is None:
-        return Fusion(None, Mode.IDLE) if not live else _bad(policy, ctx, "None")
-    if not isinstance(out, Fusion):
-        if isinstance(out, bool) or not isinstance(out, int | float):
-            return _bad(policy, ctx, repr(out))
-        out = Fusion(float(out), Mode.FUSED)
-    if out.value is None:
-        if out.mode is not Mode.IDLE:
-            return _bad(policy, ctx, f"no value with mode {out.mode.name}")
-        return out
-    if not math.isfinite(out.value):
-        return _bad(policy, ctx, repr(out.value))
-    return out
-
-
-def _bad(policy: Policy, ctx: FuseContext, what: str) -> Fusion:
-    raise PolicyError(
-        f"policy {policy.name!r} returned {what} on effector {ctx.effector!r} at t={ctx.t_ns} ns"
-    )
 
 
 # --------------------------------------------------------------------------- live set
@@ -294,48 +161,20 @@ def finish(
     return clamped_value, mode, winner, clamped_value != value
 
 
-# --------------------------------------------------------------------------- the seed's rule
+# --------------------------------------------------------------------------- the override rule
 
 
-@policy("weighted", "the seed's rule: priority-weighted mean, 0-priority only alone, p_max wins")
-def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-    """Equation 1 of the seed with its two special cases (design §2).
-
-    1. Some live vote has ``priority == p_max``: the latest-arriving one (largest
-       ``(arrival, seq)``) alone decides; mode ``OVERRIDE``.
-    2. Else the votes with ``priority > 0``: ``sum(p*x) / sum(p)`` in summation order, then
-       bounded to the range of those votes' values (so rounding can never leave it); ``FUSED``.
-    3. Else (all live votes have priority 0): their plain mean; ``FALLBACK``.
-    4. Else ``IDLE``.
-    """
-    p_max = ctx.p_max
+def top_vote(live: Sequence[Vote], p_max: float) -> Vote | None:
+    """The override rule of design §2, the one scalar definition: among the live votes with
+    ``priority == p_max``, the latest-arriving one (largest ``(arrival_ns, seq)``); ``None``
+    when there is none. Its vectorized twin is ``policies.batch.override_key``."""
     top: Vote | None = None
     for v in live:
         if v.priority == p_max and (
             top is None or (v.arrival_ns, v.seq) > (top.arrival_ns, top.seq)
         ):
             top = v
-    if top is not None:
-        return Fusion(top.value, Mode.OVERRIDE, top.behavior)
-    num = 0.0
-    den = 0.0
-    lo = math.inf
-    hi = -math.inf
-    for v in live:
-        p = v.priority
-        if p > 0.0:
-            x = v.value
-            num += p * x
-            den += p
-            if x < lo:
-                lo = x
-            if x > hi:
-                hi = x
-    if den > 0.0:
-        return Fusion(bound(num / den, lo, hi), Mode.FUSED)
-    if live:
-        return Fusion(plain_mean(live), Mode.FALLBACK)
-    return Fusion(None, Mode.IDLE)
+    return top
 
 
 def plain_mean(votes: Sequence[Vote]) -> float:

@@ -11,7 +11,7 @@ from analyzers.influence import Window, by_behavior, influence, influence_rows, 
 from analyzers.ticks import _generic, tick_weights
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.errors import ConfigError
-from bbs_replay.fusion import get_policy
+from bbs_replay.policies import get_policy
 from bbs_replay.replay import prepare
 from bbs_replay.runlog import RunLog, from_memory
 

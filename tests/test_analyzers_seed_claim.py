@@ -80,7 +80,7 @@ def test_effector_stats_by_hand() -> None:
     # values 0 (p=1) and 4 (p=3): weighted mean 3, variance (1*9 + 3*1)/4 = 3
     np.testing.assert_allclose(std, np.sqrt(3.0), atol=1e-12)
     np.testing.assert_allclose(rng, 4.0, atol=1e-12)
-    st = effector_stats(analyze_effector(log, prep, "out", "weighted"), table, log_window(log))
+    st = effector_stats(analyze_effector(prep, "out", "weighted"), table, log_window(log))
     assert st["ticks"] == 100
     assert st["total_variation"] == 0.0 and st["mode_switches"] == 0
     assert st["winner_switches"] == 0

@@ -54,7 +54,7 @@ def _mixed_log(idle: Idle) -> RunLog:
 def _check_efficiency(log: RunLog) -> None:
     prep = prepare(log)
     for eff in prep.specs:
-        ei = analyze_effector(log, prep, eff, "weighted")
+        ei = analyze_effector(prep, eff, "weighted")
         assert ei.phi is not None
         table = prep.slot_table(eff)
         nb = len(table.behaviors)
@@ -124,6 +124,6 @@ def test_generic_policy_shapley_efficiency() -> None:
 def test_shapley_capped_by_the_number_of_behaviors() -> None:
     log = _mixed_log(Idle.fixed(0.0))
     prep = prepare(log)
-    ei = analyze_effector(log, prep, "out", "weighted", max_shapley=3)
+    ei = analyze_effector(prep, "out", "weighted", max_shapley=3)
     assert ei.phi is None
     assert ei.shapley_note is not None and "at most 3" in ei.shapley_note

@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bbs_replay import FuseContext, Idle, LiveSet, Mode, Vote
-from bbs_replay.fusion import finish, weighted
+from bbs_replay.fusion import finish
+from bbs_replay.policies.builtin import weighted
 
 P_MAX = 100.0
 NAMES = ["a", "b", "c", "d", "e", "f"]

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from bbs_replay import FuseContext, Mode, PolicyError, Vote, available, get_policy
-from bbs_replay.fusion import run_policy
+from bbs_replay.policies import run_policy
 
 
 def test_every_registered_policy_has_a_one_line_summary() -> None:

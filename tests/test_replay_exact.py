@@ -155,7 +155,7 @@ def test_the_batch_engine_equals_the_generic_engine_for_weighted(
 def test_the_batch_engine_is_the_same_whatever_its_block_size(
     case: tuple[Agent, int], block: int
 ) -> None:
-    import bbs_replay.replay as replay_mod
+    import bbs_replay.replay.batch as replay_mod
 
     agent, seed = case
     log = run_log(agent, seed, duration_s=2.0)

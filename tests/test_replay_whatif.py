@@ -100,11 +100,11 @@ def test_compare_reports_the_differences() -> None:
 @pytest.mark.parametrize(
     ("what_if", "words"),
     [
-        (WhatIf(drop=("ghost",)), "--drop: the log has no behavior 'ghost'"),
-        (WhatIf(set_priority={"low": 11.0}), "--set-priority low=11.0: must be in"),
-        (WhatIf(scale_lifetime={"low": 0.0}), "--scale-lifetime low=0.0"),
-        (WhatIf(add_latency_ns={"nobody": 5}), "--add-latency: the log has no behavior"),
-        (WhatIf(p_max=-1.0), "--p-max"),
+        (WhatIf(drop=("ghost",)), "what-if drop: the log has no behavior 'ghost'"),
+        (WhatIf(set_priority={"low": 11.0}), "what-if set_priority low=11.0: must be in"),
+        (WhatIf(scale_lifetime={"low": 0.0}), "what-if scale_lifetime low=0.0"),
+        (WhatIf(add_latency_ns={"nobody": 5}), "what-if add_latency_ns: the log has no behavior"),
+        (WhatIf(p_max=-1.0), "what-if p_max"),
     ],
 )
 def test_bad_what_if_is_refused_with_a_clear_line(what_if: WhatIf, words: str) -> None:

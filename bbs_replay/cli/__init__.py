@@ -15,12 +15,17 @@ import click
 
 from .._version import __version__
 from ..errors import BBSError
+from ..replay.whatif import WhatIfError
 
 
 class _Group(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
+        except WhatIfError as err:  # the library names the field; the user typed a flag
+            from .params import what_if_message
+
+            raise click.ClickException(what_if_message(err)) from err
         except BBSError as err:
             raise click.ClickException(str(err)) from err
         except (FileNotFoundError, IsADirectoryError, PermissionError) as err:

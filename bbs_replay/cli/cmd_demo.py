@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from ..fusion import available
+from ..policies import available, get_policy
 from ..replay import OPEN_LOOP_NOTE, WhatIf
 from ..timeutil import to_seconds
 from . import main
@@ -85,7 +85,7 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
     click.secho(
         f"\n2. replay the logged votes under {len(policies)} policies (open-loop)", bold=True
     )
-    rows, _ = run_replay(log, policies, WhatIf(), None, "auto")
+    rows, _ = run_replay(log, [get_policy(p) for p in policies], WhatIf(), None, "auto")
     click.echo(replay_table(rows))
     exact = all(r["frac_changed"] == 0.0 for r in rows if r["policy"] == log.config.policy)
     click.echo(f"   the live policy replayed bit for bit: {'yes' if exact else 'NO'}")

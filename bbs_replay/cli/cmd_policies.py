@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ..fusion import available
+from ..policies import available
 from . import main
 from .output import dump_json, format_option, output_option, text_table, write_table
 

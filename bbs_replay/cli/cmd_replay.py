@@ -10,56 +10,25 @@ import click
 import polars as pl
 
 from ..errors import BBSError
-from ..fusion import get_policy
+from ..policies import Policy, get_policy, logged_policy
 from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, series
+from ..runlog import RunLog
 from ..timeutil import to_seconds
 from . import main
 from .output import check_parent, dump_json, format_option, output_option, text_table, write_table
-from .params import parse_assignments, parse_duration_ns, parse_float
-
-
-def build_what_if(
-    drop: tuple[str, ...],
-    set_priority: tuple[str, ...],
-    scale_priority: tuple[str, ...],
-    scale_lifetime: tuple[str, ...],
-    add_latency: tuple[str, ...],
-    p_max: float | None,
-    supersede: bool | None,
-) -> WhatIf:
-    sp = parse_assignments(set_priority, what="--set-priority")
-    kp = parse_assignments(scale_priority, what="--scale-priority")
-    sl = parse_assignments(scale_lifetime, what="--scale-lifetime", allow_bare=True)
-    al = parse_assignments(add_latency, what="--add-latency", allow_bare=True)
-    return WhatIf(
-        drop=drop,
-        set_priority={b: parse_float(x, what=f"--set-priority {b}") for b, x in sp.items()},
-        scale_priority={b: parse_float(x, what=f"--scale-priority {b}") for b, x in kp.items()},
-        scale_lifetime={
-            b: parse_float(x, what=_named("--scale-lifetime", b)) for b, x in sl.items()
-        },
-        add_latency_ns={
-            b: parse_duration_ns(x, what=_named("--add-latency", b), default_unit="ms")
-            for b, x in al.items()
-        },
-        p_max=p_max,
-        supersede=supersede,
-    )
-
-
-def _named(option: str, behavior: str) -> str:
-    return option if behavior == "*" else f"{option} {behavior}"
+from .params import build_what_if, trust_option, what_if_options
 
 
 def run_replay(
-    log: Any, policies: list[str], what_if: WhatIf, effectors: list[str] | None, engine: Any
+    log: RunLog, policies: list[Policy], what_if: WhatIf, effectors: list[str] | None,
+    engine: Any,
 ) -> tuple[list[dict[str, Any]], list[pl.DataFrame]]:
     """Compare rows and per-tick series, one per (effector, policy)."""
     rows: list[dict[str, Any]] = []
     frames: list[pl.DataFrame] = []
     outputs = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
-    # resolve first: a bad policy fails before any work; rows carry each policy's own name
-    resolved = list({p.name: p for p in map(get_policy, policies)}.values())
+    # rows carry each policy's own name
+    resolved = list({p.name: p for p in policies}.values())
     order = {p.name: i for i, p in enumerate(resolved)}
     prepared = prepare(log, what_if, effectors)
     for pol in resolved:
@@ -85,34 +54,8 @@ def run_replay(
 @click.option(
     "--effector", "effectors", multiple=True, metavar="E", help="Only these effectors (repeatable)."
 )
-@click.option("--drop", multiple=True, metavar="B", help="What-if: drop behavior B's votes.")
-@click.option(
-    "--set-priority", multiple=True, metavar="B=P", help="What-if: every vote of B gets priority P."
-)
-@click.option(
-    "--scale-priority",
-    multiple=True,
-    metavar="B=F",
-    help="What-if: multiply B's priorities by F (saturating at p_max).",
-)
-@click.option(
-    "--scale-lifetime",
-    multiple=True,
-    metavar="[B=]F",
-    help="What-if: multiply lifetimes by F (of B, or of all).",
-)
-@click.option(
-    "--add-latency",
-    multiple=True,
-    metavar="[B=]DUR",
-    help="What-if: delay arrivals by DUR, e.g. 50ms (of B, or of all).",
-)
-@click.option("--p-max", type=float, default=None, help="What-if: another maximum priority.")
-@click.option(
-    "--supersede/--no-supersede",
-    default=None,
-    help="What-if: one vote slot per behavior on or off.",
-)
+@what_if_options
+@trust_option
 @click.option(
     "--series",
     "series_path",
@@ -133,17 +76,12 @@ def replay_cmd(
     log_path: Path,
     policies: tuple[str, ...],
     effectors: tuple[str, ...],
-    drop: tuple[str, ...],
-    set_priority: tuple[str, ...],
-    scale_priority: tuple[str, ...],
-    scale_lifetime: tuple[str, ...],
-    add_latency: tuple[str, ...],
-    p_max: float | None,
-    supersede: bool | None,
     series_path: Path | None,
     engine: str,
     fmt: str,
     output: Path | None,
+    trust_log_policy: bool,
+    **what_if_opts: Any,
 ) -> None:
     """Re-fuse the votes of LOG.mcap under other policies and compare with the live outputs.
 
@@ -152,10 +90,11 @@ def replay_cmd(
     """
     from recorders.reader import load
 
-    what_if = build_what_if(drop, set_priority, scale_priority, scale_lifetime, add_latency,
-                            p_max, supersede)  # fmt: skip
+    what_if = build_what_if(**what_if_opts)
     log = load(log_path)
-    pols = list(dict.fromkeys(policies)) or [log.config.policy]
+    # the user's names may be module:function; the log's own name is data (design §5)
+    pols = ([get_policy(p) for p in dict.fromkeys(policies)] if policies
+            else [logged_policy(log.config.policy, trust=trust_log_policy)])  # fmt: skip
     rows, frames = run_replay(log, pols, what_if, list(effectors) or None, engine)
     if series_path is not None:
         _write_series(pl.concat(frames, how="vertical") if frames else pl.DataFrame(),

@@ -8,7 +8,7 @@ import click
 
 from . import main
 from .output import dump_json, format_option, output_option, write_table
-from .params import parse_duration_ns
+from .params import parse_duration_ns, trust_option
 
 
 @main.command("report")
@@ -30,6 +30,7 @@ from .params import parse_duration_ns
 @click.option("--no-shapley", is_flag=True, default=False, help="Skip the Shapley values.")
 @format_option(("text", "markdown", "json", "csv", "parquet"))
 @output_option()
+@trust_option
 def report_cmd(
     log_path: Path,
     start: str | None,
@@ -39,6 +40,7 @@ def report_cmd(
     no_shapley: bool,
     fmt: str,
     output: Path | None,
+    trust_log_policy: bool,
 ) -> None:
     """Who steered: the influence of each behavior on each effector of LOG.mcap.
 
@@ -65,6 +67,7 @@ def report_cmd(
         end_ns=None if end_off is None else t0 + end_off,
         effectors=list(dict.fromkeys(effectors)) or None,
         shapley=not no_shapley,
+        trust_log_policy=trust_log_policy,
     )
     rep["log"] = str(log_path)
     if log.recovered:

@@ -35,7 +35,7 @@ def view_cmd(log_path: Path, output: Path | None, policies: tuple[str, ...], spa
     from analyzers.rerun_view import describe_layout, write_rrd
     from recorders.reader import load
 
-    from ..fusion import get_policy
+    from ..policies import get_policy
 
     for p in policies:
         get_policy(p)  # an unknown policy fails before any work

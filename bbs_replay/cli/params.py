@@ -1,11 +1,18 @@
-"""Parsing of command-line values shared by several commands: durations, ``NAME=VALUE``."""
+"""Command-line values and options shared by several commands: durations, ``NAME=VALUE``,
+the what-if option block, ``--trust-log-policy``."""
 
 from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import click
+
+from ..replay import WhatIf, WhatIfError
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 _UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000, "min": 60_000_000_000}
 _DUR_RE = re.compile(r"\s*([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*(ns|us|ms|s|min)?\s*\Z")
@@ -52,3 +59,113 @@ def parse_float(text: str, *, what: str) -> float:
     if not math.isfinite(value):
         raise click.BadParameter(f"{what}: {text!r} is not finite")
     return value
+
+
+# --------------------------------------------------------------------------- what-if block
+
+#: the command-line flag of each WhatIf field (library errors name fields; we name flags)
+WHAT_IF_FLAGS = {
+    "drop": "--drop",
+    "set_priority": "--set-priority",
+    "scale_priority": "--scale-priority",
+    "scale_lifetime": "--scale-lifetime",
+    "add_latency_ns": "--add-latency",
+    "p_max": "--p-max",
+    "supersede": "--supersede",
+}
+
+
+def what_if_message(err: WhatIfError) -> str:
+    """A :class:`WhatIfError` in the command line's words."""
+    flag = WHAT_IF_FLAGS.get(err.field, err.field)
+    return f"{flag}{' ' + err.subject if err.subject else ''}: {err.problem}"
+
+
+def what_if_options(fn: F) -> F:
+    """The what-if options, the one declaration every command that changes votes uses;
+    :func:`build_what_if` turns them into a :class:`WhatIf`."""
+    options = [
+        click.option(
+            "--drop", multiple=True, metavar="B", help="What-if: drop behavior B's votes."
+        ),
+        click.option(
+            "--set-priority",
+            multiple=True,
+            metavar="B=P",
+            help="What-if: every vote of B gets priority P.",
+        ),
+        click.option(
+            "--scale-priority",
+            multiple=True,
+            metavar="B=F",
+            help="What-if: multiply B's priorities by F (saturating at p_max).",
+        ),
+        click.option(
+            "--scale-lifetime",
+            multiple=True,
+            metavar="[B=]F",
+            help="What-if: multiply lifetimes by F (of B, or of all).",
+        ),
+        click.option(
+            "--add-latency",
+            multiple=True,
+            metavar="[B=]DUR",
+            help="What-if: delay arrivals by DUR, e.g. 50ms (of B, or of all).",
+        ),
+        click.option(
+            "--p-max", type=float, default=None, help="What-if: another maximum priority."
+        ),
+        click.option(
+            "--supersede/--no-supersede",
+            default=None,
+            help="What-if: one vote slot per behavior on or off.",
+        ),
+    ]
+    for opt in reversed(options):
+        fn = opt(fn)
+    return fn
+
+
+def trust_option(fn: F) -> F:
+    """``--trust-log-policy``: let a log's own ``module:function`` policy name be imported."""
+    opt = click.option(
+        "--trust-log-policy",
+        is_flag=True,
+        default=False,
+        help="Import the policy module the log names (module:function). Off by default: a "
+        "log's names are data, and importing a module runs its code.",
+    )
+    return opt(fn)
+
+
+def build_what_if(
+    drop: tuple[str, ...],
+    set_priority: tuple[str, ...],
+    scale_priority: tuple[str, ...],
+    scale_lifetime: tuple[str, ...],
+    add_latency: tuple[str, ...],
+    p_max: float | None,
+    supersede: bool | None,
+) -> WhatIf:
+    sp = parse_assignments(set_priority, what="--set-priority")
+    kp = parse_assignments(scale_priority, what="--scale-priority")
+    sl = parse_assignments(scale_lifetime, what="--scale-lifetime", allow_bare=True)
+    al = parse_assignments(add_latency, what="--add-latency", allow_bare=True)
+    return WhatIf(
+        drop=drop,
+        set_priority={b: parse_float(x, what=f"--set-priority {b}") for b, x in sp.items()},
+        scale_priority={b: parse_float(x, what=f"--scale-priority {b}") for b, x in kp.items()},
+        scale_lifetime={
+            b: parse_float(x, what=_named("--scale-lifetime", b)) for b, x in sl.items()
+        },
+        add_latency_ns={
+            b: parse_duration_ns(x, what=_named("--add-latency", b), default_unit="ms")
+            for b, x in al.items()
+        },
+        p_max=p_max,
+        supersede=supersede,
+    )
+
+
+def _named(option: str, behavior: str) -> str:
+    return option if behavior == "*" else f"{option} {behavior}"

@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import BBSError, ConfigError
-from ..fusion import NAME_RE, get_policy
+from ..fusion import NAME_RE
+from ..policies import get_policy
 from ..timeutil import hz, seconds
 
 BUOY_COLORS = ("red", "green")

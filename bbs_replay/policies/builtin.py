@@ -1,9 +1,10 @@
-"""Built-in fusion policies besides the seed's ``weighted`` (see ``docs/policies.md``).
-
-Importing this module registers them. Every policy sums over the live votes in the order
-``LiveSet.live`` gives (behavior, arrival, seq), so each one is deterministic to the bit.
-Policies that keep the seed's special cases share :func:`_special_cases`: the latest
-``p_max`` vote overrides, and zero-priority votes count only when nothing else is live.
+"""The built-in fusion policies (see ``docs/policies.md``); importing this module registers
+them. Every policy sums over the live votes in the order ``LiveSet.live`` gives (behavior,
+arrival, seq), so each one is deterministic to the bit. Policies that keep the seed's special
+cases share :func:`special_cases`: the latest ``p_max`` vote overrides
+(:func:`~bbs_replay.fusion.top_vote`), and zero-priority votes count only when nothing else is
+live. Each declares its attribution (``attribution.py``) and, where it has one, its batch
+form (``batch.py``).
 """
 
 from __future__ import annotations
@@ -11,26 +12,31 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
-from .fusion import FuseContext, Fusion, bound, plain_mean, policy, weighted
-from .records import Mode
-from .vote import Vote
+from ..fusion import FuseContext, Fusion, bound, plain_mean, top_vote
+from ..records import Mode
+from ..vote import Vote
+from .attribution import (
+    EQUAL,
+    LINEAR_DECAY,
+    NOMINAL_PRIORITY,
+    PRIORITY,
+    RATE_NORMALIZED,
+    WINNER,
+)
+from .batch import weighted_block
+from .registry import policy
 
 
-def _special_cases(
+def special_cases(
     live: Sequence[Vote], ctx: FuseContext, combine: Callable[[Sequence[Vote]], float]
 ) -> Fusion:
-    """The seed's override and zero-priority rules around another way of combining.
+    """The seed's override and zero-priority rules around a way of combining.
 
     ``combine`` gets the positive-priority votes (mode ``FUSED``), or, when only
     zero-priority votes are live, all of them with the priorities they have (mode
     ``FALLBACK``; combine functions treat a zero-priority set as equally weighted).
     """
-    top: Vote | None = None
-    for v in live:
-        if v.priority == ctx.p_max and (
-            top is None or (v.arrival_ns, v.seq) > (top.arrival_ns, top.seq)
-        ):
-            top = v
+    top = top_vote(live, ctx.p_max)
     if top is not None:
         return Fusion(top.value, Mode.OVERRIDE, top.behavior)
     counted = [v for v in live if v.priority > 0.0]
@@ -41,19 +47,21 @@ def _special_cases(
     return Fusion(None, Mode.IDLE)
 
 
-def _mode_of(priority: float, p_max: float) -> Mode:
+def mode_of(priority: float, p_max: float) -> Mode:
+    """The mode of a winner-takes-all pick of a vote with ``priority``."""
     if priority == p_max:
         return Mode.OVERRIDE
     return Mode.FUSED if priority > 0.0 else Mode.FALLBACK
 
 
-def _bounded(x: float, votes: Sequence[Vote]) -> float:
+def bounded(x: float, votes: Sequence[Vote]) -> float:
+    """``x`` bounded to the range of the votes' values."""
     lo = min(v.value for v in votes)
     hi = max(v.value for v in votes)
     return bound(x, lo, hi)
 
 
-def _weighted_mean(votes: Sequence[Vote], weights: Sequence[float]) -> float:
+def weighted_mean(votes: Sequence[Vote], weights: Sequence[float]) -> float:
     """``sum(w*x) / sum(w)`` in the given order, bounded to the values' range; the plain
     mean when every weight is zero."""
     num = 0.0
@@ -62,8 +70,51 @@ def _weighted_mean(votes: Sequence[Vote], weights: Sequence[float]) -> float:
         num += w * v.value
         den += w
     if den > 0.0:
-        return _bounded(num / den, votes)
+        return bounded(num / den, votes)
     return plain_mean(votes)
+
+
+# --------------------------------------------------------------------------- the seed's rule
+
+
+@policy(
+    "weighted",
+    "the seed's rule: priority-weighted mean, 0-priority only alone, p_max wins",
+    attribution=PRIORITY,
+    batch=weighted_block,
+)
+def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
+    """Equation 1 of the seed with its two special cases (design §2).
+
+    1. Some live vote has ``priority == p_max``: the latest-arriving one (largest
+       ``(arrival, seq)``) alone decides; mode ``OVERRIDE``.
+    2. Else the votes with ``priority > 0``: ``sum(p*x) / sum(p)`` in summation order, then
+       bounded to the range of those votes' values (so rounding can never leave it); ``FUSED``.
+    3. Else (all live votes have priority 0): their plain mean; ``FALLBACK``.
+    4. Else ``IDLE``.
+    """
+    top = top_vote(live, ctx.p_max)
+    if top is not None:
+        return Fusion(top.value, Mode.OVERRIDE, top.behavior)
+    num = 0.0
+    den = 0.0
+    lo = math.inf
+    hi = -math.inf
+    for v in live:
+        p = v.priority
+        if p > 0.0:
+            x = v.value
+            num += p * x
+            den += p
+            if x < lo:
+                lo = x
+            if x > hi:
+                hi = x
+    if den > 0.0:
+        return Fusion(bound(num / den, lo, hi), Mode.FUSED)
+    if live:
+        return Fusion(plain_mean(live), Mode.FALLBACK)
+    return Fusion(None, Mode.IDLE)
 
 
 # --------------------------------------------------------------------------- lifetimes / slots
@@ -73,6 +124,7 @@ def _weighted_mean(votes: Sequence[Vote], weights: Sequence[float]) -> float:
     "weighted_accumulate",
     "weighted, no supersede: every live vote counts (fast behaviors over-count)",
     supersede=False,
+    attribution=PRIORITY,
 )
 def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 with lifetimes but without supersede: every live vote counts, several per
@@ -86,6 +138,7 @@ def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     "no lifetimes: each vote counts at the next tick only (the prior work)",
     live_rule="consume_once",
     supersede=False,
+    attribution=PRIORITY,
 )
 def consume_once(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 over the votes that arrived since the previous tick, each used once and
@@ -99,6 +152,7 @@ def consume_once(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     "rate_normalized",
     "every live vote counts, priority divided by its behavior's live-vote count",
     supersede=False,
+    attribution=RATE_NORMALIZED,
 )
 def rate_normalized(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Lifetimes without supersede, but each vote's priority divided by the number of live
@@ -109,15 +163,17 @@ def rate_normalized(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
         counts[v.behavior] = counts.get(v.behavior, 0) + 1
 
     def combine(votes: Sequence[Vote]) -> float:
-        return _weighted_mean(votes, [v.priority / counts[v.behavior] for v in votes])
+        return weighted_mean(votes, [v.priority / counts[v.behavior] for v in votes])
 
-    return _special_cases(live, ctx, combine)
+    return special_cases(live, ctx, combine)
 
 
 # --------------------------------------------------------------------------- other arbiters
 
 
-@policy("plain_mean", "the unweighted mean of every live vote, priorities ignored")
+@policy(
+    "plain_mean", "the unweighted mean of every live vote, priorities ignored", attribution=EQUAL
+)
 def plain_mean_policy(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The mean of all live values; priorities, and so overrides and the zero-priority rule,
     play no part. A baseline that shows what priorities buy."""
@@ -126,7 +182,16 @@ def plain_mean_policy(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     return Fusion(plain_mean(live), Mode.FUSED)
 
 
-@policy("priority_wta", "winner takes all: the highest-priority live vote alone (twist_mux style)")
+def _highest(live: Sequence[Vote]) -> Vote:
+    """The live vote of highest priority, ties to the latest arrival."""
+    return max(live, key=lambda v: (v.priority, v.arrival_ns, v.seq))
+
+
+@policy(
+    "priority_wta",
+    "winner takes all: the highest-priority live vote alone (twist_mux style)",
+    attribution=WINNER,
+)
 def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The live vote of highest priority decides alone; ties go to the latest arrival
     (largest ``(arrival, seq)``), as a multiplexer such as ROS twist_mux picks its input.
@@ -134,11 +199,15 @@ def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     else ``FUSED``; the winner is always named."""
     if not live:
         return Fusion(None, Mode.IDLE)
-    top = max(live, key=lambda v: (v.priority, v.arrival_ns, v.seq))
-    return Fusion(top.value, _mode_of(top.priority, ctx.p_max), top.behavior)
+    top = _highest(live)
+    return Fusion(top.value, mode_of(top.priority, ctx.p_max), top.behavior)
 
 
-@policy("wta_incumbent", "winner takes all with hysteresis: the winner holds until it expires")
+@policy(
+    "wta_incumbent",
+    "winner takes all with hysteresis: the winner holds until it expires",
+    attribution=WINNER,
+)
 def wta_incumbent(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Like ``priority_wta``, but the current winner keeps control while it has a live vote
     and no live vote has a strictly higher priority than that vote; then the highest
@@ -152,13 +221,17 @@ def wta_incumbent(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     if mine:
         held = max(mine, key=lambda v: (v.arrival_ns, v.seq))
         if all(v.priority <= held.priority for v in live):
-            return Fusion(held.value, _mode_of(held.priority, ctx.p_max), held.behavior)
-    top = max(live, key=lambda v: (v.priority, v.arrival_ns, v.seq))
+            return Fusion(held.value, mode_of(held.priority, ctx.p_max), held.behavior)
+    top = _highest(live)
     ctx.state["incumbent"] = top.behavior
-    return Fusion(top.value, _mode_of(top.priority, ctx.p_max), top.behavior)
+    return Fusion(top.value, mode_of(top.priority, ctx.p_max), top.behavior)
 
 
-@policy("weighted_median", "the priority-weighted median, with the seed's special cases")
+@policy(
+    "weighted_median",
+    "the priority-weighted median, with the seed's special cases",
+    attribution=NOMINAL_PRIORITY,
+)
 def weighted_median(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The seed's special cases, but the positive-priority votes combine by their weighted
     median: sorted by value (then behavior, arrival, seq), the first value at which the
@@ -181,10 +254,14 @@ def weighted_median(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
                 return v.value
         return ordered[-1].value
 
-    return _special_cases(live, ctx, combine)
+    return special_cases(live, ctx, combine)
 
 
-@policy("decay", "weighted, each vote's weight falling linearly to zero over its lifetime")
+@policy(
+    "decay",
+    "weighted, each vote's weight falling linearly to zero over its lifetime",
+    attribution=LINEAR_DECAY,
+)
 def decay(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The seed's special cases, with each positive vote weighted ``p * (1 - age/lifetime)``
     (``age = t - arrival``): fresh votes count fully, old ones fade instead of dropping out
@@ -193,16 +270,20 @@ def decay(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
 
     def combine(votes: Sequence[Vote]) -> float:
         weights = [v.priority * (1.0 - (t - v.arrival_ns) / v.lifetime_ns) for v in votes]
-        return _weighted_mean(votes, weights)
+        return weighted_mean(votes, weights)
 
-    return _special_cases(live, ctx, combine)
+    return special_cases(live, ctx, combine)
 
 
 DAMN_CANDIDATES = 101
 DAMN_WIDTH = 0.1  # kernel sigma as a fraction of the candidates' span
 
 
-@policy("damn", "command voting (DAMN): priority-weighted kernels over candidates, the argmax")
+@policy(
+    "damn",
+    "command voting (DAMN): priority-weighted kernels over candidates, the argmax",
+    attribution=NOMINAL_PRIORITY,
+)
 def damn(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Command arbitration by voting, after Rosenblatt's DAMN: each counted vote spreads
     its priority over candidate values with a Gaussian kernel around its value; the
@@ -234,4 +315,4 @@ def damn(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
                 best_c, best_score = c, score
         return best_c
 
-    return _special_cases(live, ctx, combine)
+    return special_cases(live, ctx, combine)

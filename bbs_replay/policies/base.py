@@ -1,0 +1,102 @@
+"""A fusion policy is one object that owns what it is.
+
+A :class:`Policy` carries its live rule and supersede setting, its per-tick function (the
+live path, and the replayer's generic engine), its vectorized form where it has one (the
+batch engine), and its :class:`Attribution`: which of the counted votes produced the output
+at a tick. Nothing outside the policy decides anything by its name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Literal
+
+from ..errors import PolicyError
+from ..fusion import FuseContext, FuseFn, Fusion
+from ..records import Mode
+from ..vote import Vote
+
+if TYPE_CHECKING:
+    from .attribution import Attribution
+    from .batch import BatchFn
+
+LiveRule = Literal["lifetime", "consume_once"]
+
+
+@dataclass(frozen=True)
+class Policy:
+    """A registered fusion policy.
+
+    ``live_rule`` says which votes are live: ``"lifetime"`` (design §2) or ``"consume_once"``
+    (each vote counts at the first tick at or after its arrival only). ``supersede`` forces
+    one slot per behavior on or off; ``None`` follows the run's setting.
+
+    ``attribution`` says which votes produced the output at a tick (``None``: the generic
+    one, and reports say so). ``batch`` is the policy's vectorized form over a slot table
+    (one slot per behavior, lifetimes), bit-identical to ``fuse``; ``None`` when it has none.
+    """
+
+    name: str
+    fuse: FuseFn
+    summary: str
+    live_rule: LiveRule = "lifetime"
+    supersede: bool | None = None
+    attribution: Attribution | None = None
+    batch: BatchFn | None = None
+
+    def uses_supersede(self, run_supersede: bool) -> bool:
+        return run_supersede if self.supersede is None else self.supersede
+
+    def batchable(self, run_supersede: bool) -> bool:
+        """Whether the batch form applies under the run's supersede setting (it works on one
+        slot per behavior with lifetimes)."""
+        return (
+            self.batch is not None
+            and self.uses_supersede(run_supersede)
+            and self.live_rule == "lifetime"
+        )
+
+    @property
+    def attributes(self) -> Attribution:
+        """The attribution reports use: the declared one, else the generic one."""
+        from .attribution import GENERIC
+
+        return self.attribution if self.attribution is not None else GENERIC
+
+    def run(self, live: Sequence[Vote], ctx: FuseContext) -> Fusion:
+        """Call ``fuse`` and normalize its answer; a raise or a non-finite value becomes a
+        :class:`PolicyError` naming the policy, the effector and the tick."""
+        try:
+            out = self.fuse(live, ctx)
+        except Exception as err:
+            raise PolicyError(
+                f"policy {self.name!r} raised on effector {ctx.effector!r} at t={ctx.t_ns} ns: "
+                f"{type(err).__name__}: {err}"
+            ) from err
+        if out is None:
+            return Fusion(None, Mode.IDLE) if not live else self._bad(ctx, "None")
+        if not isinstance(out, Fusion):
+            if isinstance(out, bool) or not isinstance(out, int | float):
+                return self._bad(ctx, repr(out))
+            out = Fusion(float(out), Mode.FUSED)
+        if out.value is None:
+            if out.mode is not Mode.IDLE:
+                return self._bad(ctx, f"no value with mode {out.mode.name}")
+            return out
+        if not math.isfinite(out.value):
+            return self._bad(ctx, repr(out.value))
+        return out
+
+    def _bad(self, ctx: FuseContext, what: str) -> Fusion:
+        raise PolicyError(
+            f"policy {self.name!r} returned {what} on effector {ctx.effector!r} at t={ctx.t_ns} ns"
+        )
+
+
+def run_policy(policy: Policy, live: Sequence[Vote], ctx: FuseContext) -> Fusion:
+    """``policy.run(live, ctx)``: the normalized answer of one tick."""
+    return policy.run(live, ctx)
+
+

@@ -1,0 +1,146 @@
+"""The policy registry: built-ins, installed entry points, and a user's ``module:function``.
+
+Names in a log are data (design §5): a policy named by a log's metadata is resolved with
+:func:`logged_policy`, among the registered and installed policies only; a ``module:function``
+is imported only by :func:`get_policy`, which the user's own command line or API call reaches.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+import os
+import sys
+import warnings
+from collections.abc import Callable
+from importlib.metadata import entry_points
+from pathlib import Path
+from types import ModuleType
+from typing import Any, TypeVar
+
+from ..errors import ConfigError, PolicyError
+from ..fusion import NAME_RE
+from .base import LiveRule, Policy
+
+ENTRY_POINT_GROUP = "bbs_replay.policies"
+F = TypeVar("F", bound=Callable[..., Any])
+
+_REGISTRY: dict[str, Policy] = {}
+
+
+def register(policy: Policy) -> Policy:
+    """Add ``policy`` to the registry (names follow ``[a-z][a-z0-9_]*``)."""
+    if not NAME_RE.match(policy.name):
+        raise ConfigError(f"policy name {policy.name!r} must match [a-z][a-z0-9_]*")
+    _REGISTRY[policy.name] = policy
+    return policy
+
+
+def policy(
+    name: str,
+    summary: str,
+    *,
+    live_rule: LiveRule = "lifetime",
+    supersede: bool | None = None,
+    attribution: Any = None,
+    batch: Any = None,
+) -> Callable[[F], F]:
+    """Decorator form of :func:`register`."""
+
+    def deco(fn: F) -> F:
+        register(Policy(name, fn, summary, live_rule=live_rule, supersede=supersede,
+                        attribution=attribution, batch=batch))  # fmt: skip
+        return fn
+
+    return deco
+
+
+def available() -> list[Policy]:
+    """Built-in and entry-point policies, by name. A plugin that does not load is a warning
+    naming it, never hidden silently, and never hides the others."""
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in _REGISTRY:
+            try:
+                _REGISTRY[ep.name] = _as_policy(ep.name, ep.load())
+            except Exception as err:
+                warnings.warn(f"policy plugin {ep.name!r} does not load: {err}", stacklevel=2)
+    return [_REGISTRY[k] for k in sorted(_REGISTRY)]
+
+
+def logged_policy(name: str, *, trust: bool = False) -> Policy:
+    """The policy a log names, resolved among the built-ins and installed entry points only:
+    a log never makes this package import a module. ``trust=True`` (the user's explicit
+    choice, e.g. ``--trust-log-policy``) also allows a ``module:function``."""
+    if ":" in name and not trust:
+        raise PolicyError(
+            f"the log names policy {name!r}, a module:function; a log's names are never "
+            "imported (name it with --policy to run it, or pass --trust-log-policy)"
+        )
+    return get_policy(name)
+
+
+def get_policy(spec: str) -> Policy:
+    """Resolve a policy by registry name, entry point name, or ``module:function`` (which
+    imports the module: call it with a name the user gave, never with one from a log)."""
+    if spec in _REGISTRY:
+        return _REGISTRY[spec]
+    if ":" in spec:
+        mod_name, _, attr = spec.rpartition(":")
+        try:
+            module = _import_user_module(mod_name)
+        except BaseException as err:  # a module that raises SystemExit must not end a command
+            if isinstance(err, KeyboardInterrupt):
+                raise
+            raise PolicyError(f"policy {spec!r}: cannot import module {mod_name!r}: {err}") from err
+        try:
+            obj = getattr(module, attr)
+        except AttributeError as err:
+            raise PolicyError(f"policy {spec!r}: module {mod_name!r} has no {attr!r}") from err
+        return _as_policy(spec, obj)
+    for ep in entry_points(group=ENTRY_POINT_GROUP, name=spec):
+        try:
+            return _as_policy(spec, ep.load())
+        except Exception as err:
+            raise PolicyError(f"policy {spec!r}: entry point does not load: {err}") from err
+    close = difflib.get_close_matches(spec, list(_REGISTRY), n=1)
+    hint = f"did you mean {close[0]!r}? " if close else ""
+    known = ", ".join(sorted(_REGISTRY))
+    raise PolicyError(f"unknown policy {spec!r} ({hint}known: {known}; or use module:function)")
+
+
+def _import_user_module(mod_name: str) -> ModuleType:
+    """Import the module of a user's ``module:function``: a path to a ``.py`` file is loaded
+    from that file; a dotted name is looked up in the current directory first, then on
+    ``sys.path`` (so ``--policy mypolicies:loudest`` finds ``./mypolicies.py`` whatever
+    directory the ``bbs`` script lives in)."""
+    if mod_name.endswith(".py") or os.sep in mod_name:
+        path = Path(mod_name)
+        if not path.is_file():
+            raise FileNotFoundError(f"no file {mod_name}")
+        name = f"bbs_user_policy_{path.stem}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            raise ImportError(f"{mod_name} is not a Python module")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+        return module
+    cwd = os.getcwd()
+    added = cwd not in sys.path
+    if added:
+        sys.path.insert(0, cwd)
+    try:
+        return importlib.import_module(mod_name)
+    finally:
+        if added:
+            sys.path.remove(cwd)
+
+
+def _as_policy(name: str, obj: object) -> Policy:
+    if isinstance(obj, Policy):
+        return obj
+    if callable(obj):
+        doc = (getattr(obj, "__doc__", None) or "user policy").strip().splitlines()[0]
+        return Policy(name, obj, doc)
+    raise PolicyError(f"policy {name!r} is neither a Policy nor a function")

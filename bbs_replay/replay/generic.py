@@ -1,0 +1,99 @@
+"""The generic engine: walk an effector's ticks as the live effector does, feeding a
+:class:`~bbs_replay.fusion.LiveSet` the votes that have arrived and calling the policy's
+per-tick function, the very code the live effector runs. It serves every policy."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import PolicyError
+from ..fusion import FuseContext, Fusion, LiveSet, finish
+from ..policies import Policy
+from ..records import Mode
+from ..runlog import EffectorSpec
+from ..vote import Vote
+from .prepare import VoteArrays
+from .result import Replayed
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One tick of the generic engine: the live set and what the effector output."""
+
+    index: int
+    t_ns: int
+    live: list[Vote]
+    value: float
+    mode: Mode
+    winner: str | None
+    clamped: bool
+    error: str | None
+    fusion: Fusion  # the policy's answer before the idle rule and the clamp
+    context: FuseContext  # the policy's context at this tick (reused: read it at once)
+
+
+def generic_ticks(
+    votes: Sequence[Vote],
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    policy: Policy,
+    *,
+    p_max: float,
+    supersede: bool,
+) -> Iterator[Tick]:
+    """Walk ``ticks`` as the live effector does: feed a :class:`LiveSet` the votes that have
+    arrived (``votes`` in ``(arrival_ns, seq)`` order), call the policy, apply the idle rule
+    and the clamp. A policy error makes that tick idle and is reported in ``Tick.error``."""
+    live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
+    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi)
+    last: float | None = None
+    k, nv = 0, len(votes)
+    for i, t in enumerate(ticks.tolist()):
+        while k < nv and votes[k].arrival_ns <= t:
+            live_set.add(votes[k])
+            k += 1
+        live = live_set.live(t)
+        ctx.t_ns = t
+        error = None
+        try:
+            fusion = policy.run(live, ctx)
+        except PolicyError as err:
+            error = str(err)
+            fusion = Fusion(None, Mode.IDLE)
+        v, m, w, c = finish(fusion, spec.lo, spec.hi, spec.idle, last)
+        last = v
+        yield Tick(i, t, live, v, m, w, c, error, fusion, ctx)
+
+
+def replay_generic(
+    votes: VoteArrays,
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    policy: Policy,
+    *,
+    p_max: float,
+    supersede: bool,
+) -> Replayed:
+    n = len(ticks)
+    value = np.empty(n, dtype=np.float64)
+    mode = np.empty(n, dtype=np.int8)
+    n_live = np.empty(n, dtype=np.int64)
+    clamped = np.empty(n, dtype=bool)
+    winner: list[str | None] = [None] * n
+    errors, first_error = 0, None
+    for tk in generic_ticks(votes.to_votes(), ticks, spec, policy, p_max=p_max,
+                            supersede=supersede):  # fmt: skip
+        i = tk.index
+        value[i], mode[i], n_live[i], clamped[i], winner[i] = (
+            tk.value, tk.mode, len(tk.live), tk.clamped, tk.winner
+        )  # fmt: skip
+        if tk.error is not None:
+            errors += 1
+            first_error = first_error or tk.error
+    return Replayed(policy.name, spec.name, ticks, value, mode, winner, n_live, clamped,
+                    errors, first_error, "generic")  # fmt: skip
+
+

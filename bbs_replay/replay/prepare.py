@@ -1,0 +1,213 @@
+"""Preparation: a log's votes as numpy columns, after what-if changes, grouped per effector
+and behavior, with each effector's logged tick times. Every engine and analyzer starts from a
+:class:`Prepared` log, prepared once."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import polars as pl
+
+from ..errors import ConfigError
+from ..policies.batch import SlotTable
+from ..runlog import EffectorSpec, RunLog
+from ..vote import Vote
+from .whatif import WhatIf
+
+
+@dataclass
+class VoteArrays:
+    """One effector's votes as numpy columns, sorted by ``(arrival_ns, seq)``;
+    ``behavior`` holds codes into ``names`` (sorted, so code order is summation order)."""
+
+    effector: str
+    names: list[str]
+    behavior: np.ndarray
+    value: np.ndarray
+    priority: np.ndarray
+    lifetime_ns: np.ndarray
+    cast_ns: np.ndarray
+    arrival_ns: np.ndarray
+    seq: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.value)
+
+    @classmethod
+    def from_frame(
+        cls, df: pl.DataFrame, effector: str = "", behaviors: Iterable[str] = ()
+    ) -> VoteArrays:
+        names, codes = names_and_codes(df["behavior"], behaviors)
+        return cls(
+            effector,
+            names,
+            codes,
+            df["value"].to_numpy(),
+            df["priority"].to_numpy(),
+            df["lifetime_ns"].to_numpy(),
+            df["cast_ns"].to_numpy(),
+            df["arrival_ns"].to_numpy(),
+            df["seq"].to_numpy(),
+        )
+
+    def take(self, rows: np.ndarray, effector: str) -> VoteArrays:
+        return VoteArrays(
+            effector, self.names, self.behavior[rows], self.value[rows], self.priority[rows],
+            self.lifetime_ns[rows], self.cast_ns[rows], self.arrival_ns[rows], self.seq[rows],
+        )  # fmt: skip
+
+    def to_votes(self) -> list[Vote]:
+        names = self.names
+        return [
+            Vote(names[b], self.effector, x, p, life, cast, arr, seq)
+            for b, x, p, life, cast, arr, seq in zip(
+                self.behavior.tolist(),
+                self.value.tolist(),
+                self.priority.tolist(),
+                self.lifetime_ns.tolist(),
+                self.cast_ns.tolist(),
+                self.arrival_ns.tolist(),
+                self.seq.tolist(),
+                strict=True,
+            )
+        ]
+
+
+def codes_of(col: pl.Series, names: list[str]) -> np.ndarray:
+    """Integer codes of a string column into ``names`` (an Enum cast: no Python loop)."""
+    if not names:
+        return np.zeros(0, dtype=np.int64)
+    return col.cast(pl.Enum(names)).to_physical().to_numpy().astype(np.int64)
+
+
+def group_rows(codes: np.ndarray, n_names: int) -> dict[int, np.ndarray]:
+    """Row indices per code, each in the original row order, for the codes present.
+    One stable (radix) sort instead of a pass per code."""
+    order = np.argsort(codes.astype(np.int16 if n_names < 2**15 else np.int64), kind="stable")
+    # (numpy sorts small integers stably by radix: linear time)
+    counts = np.bincount(codes, minlength=n_names)
+    bounds = np.concatenate(([0], np.cumsum(counts)))
+    return {c: order[bounds[c] : bounds[c + 1]] for c in range(n_names) if counts[c]}
+
+
+def names_and_codes(col: pl.Series, expected: Iterable[str]) -> tuple[list[str], np.ndarray]:
+    """Sorted distinct names of ``col`` and its codes; tries the names the log's
+    configuration declares first (cheap), and finds the distinct values only if some
+    value is not among them."""
+    names = sorted(set(expected))
+    if names:
+        try:
+            return names, codes_of(col, names)
+        except pl.exceptions.InvalidOperationError:
+            pass
+    names = sorted(col.unique().to_list())
+    return names, codes_of(col, names)
+
+
+
+def slot_table(
+    votes: VoteArrays, groups: Mapping[int, np.ndarray], ticks: np.ndarray, effector: str
+) -> SlotTable:
+    """Gather each behavior's latest arrived vote at every tick (``searchsorted``).
+    ``groups`` maps behavior codes, in increasing (= name) order, to their rows."""
+    n = len(ticks)
+    behaviors = [votes.names[c] for c in groups]
+    nb = len(behaviors)
+    val = np.zeros((nb, n))
+    pri = np.zeros((nb, n))
+    arr = np.zeros((nb, n), dtype=np.int64)
+    src = np.zeros((nb, n), dtype=np.int64)
+    live = np.zeros((nb, n), dtype=bool)
+    for j, rows in enumerate(groups.values()):
+        a = votes.arrival_ns[rows]
+        idx = np.searchsorted(a, ticks, side="right") - 1  # latest arrival <= t (last seq)
+        has = idx >= 0
+        k = np.where(has, idx, 0)  # gather from the group's own (contiguous) columns
+        arr[j] = a[k]
+        live[j] = has & (ticks < arr[j] + votes.lifetime_ns[rows][k])
+        val[j] = votes.value[rows][k]
+        pri[j] = votes.priority[rows][k]
+        src[j] = rows[k]
+    return SlotTable(effector, behaviors, ticks, val, pri, arr, live, src, votes.seq)
+
+
+
+def rows_of(votes: VoteArrays, groups: Mapping[int, np.ndarray], effector: str) -> VoteArrays:
+    """The rows of ``groups`` (behavior code -> rows), back in their original order."""
+    rows = np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
+    return votes.take(rows, effector)
+
+
+
+@dataclass
+class Prepared:
+    """A log's votes after what-if changes, grouped per effector and behavior, with each
+    effector's logged tick times: what every engine and analyzer starts from."""
+
+    arrays: VoteArrays
+    groups: dict[str, dict[int, np.ndarray]]  # effector -> behavior code -> rows
+    ticks: dict[str, np.ndarray]
+    specs: dict[str, EffectorSpec]
+    p_max: float
+    supersede: bool
+
+    def slot_table(self, effector: str) -> SlotTable:
+        return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector)
+
+    def votes_of(self, effector: str) -> VoteArrays:
+        """The effector's votes alone, in ``(arrival_ns, seq)`` order (a copy)."""
+        return rows_of(self.arrays, self.groups[effector], effector)
+
+    def behaviors_of(self, effector: str) -> list[str]:
+        """The behaviors that voted on ``effector``, in name (= summation) order."""
+        return [self.arrays.names[c] for c in self.groups[effector]]
+
+    def only(self, effector: str, behaviors: Iterable[str]) -> dict[int, np.ndarray]:
+        """The effector's vote groups restricted to ``behaviors``, as if the others had not
+        voted (leave-one-out and Shapley coalitions use it; nothing is prepared again)."""
+        keep = set(behaviors)
+        names = self.arrays.names
+        return {c: r for c, r in self.groups[effector].items() if names[c] in keep}
+
+
+def prepare(
+    log: RunLog, what_if: WhatIf | None = None, effectors: Sequence[str] | None = None
+) -> Prepared:
+    """Apply ``what_if`` to ``log`` and group its votes.
+    Refuses a what-if naming a behavior the log lacks, or an unknown effector."""
+    cfg = log.config
+    what_if = what_if or WhatIf()
+    if not what_if.is_empty():
+        behaviors = set(cfg.behavior_names()) | set(log.votes["behavior"].unique().to_list())
+        what_if.check(behaviors, cfg.p_max)
+    votes = what_if.apply(log.votes, cfg.p_max)
+    specs = cfg.effectors
+    names = list(effectors) if effectors is not None else list(specs)
+    for e in names:
+        if e not in specs:
+            raise ConfigError(f"the log has no effector {e!r} (it has: {', '.join(specs)})")
+    arrays = VoteArrays.from_frame(votes, "", cfg.behavior_names())
+    eff_names, eff_codes = names_and_codes(votes["effector"], specs)
+    out_names, out_codes = names_and_codes(log.outputs["effector"], specs)
+    out_t = log.outputs["t_ns"].to_numpy()
+    out_rows = group_rows(out_codes, len(out_names))
+    nbeh = len(arrays.names)
+    # one stable sort by (effector, behavior) gives every effector's behavior groups
+    pair_rows = group_rows(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
+    groups, ticks = {}, {}
+    for e in names:
+        code = out_names.index(e) if e in out_names else -1
+        ticks[e] = out_t[out_rows[code]] if code in out_rows else out_t[:0]  # no tick: empty
+        base = eff_names.index(e) * nbeh if e in eff_names else -nbeh
+        groups[e] = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
+    return Prepared(
+        arrays,
+        groups,
+        ticks,
+        {e: specs[e] for e in names},
+        what_if.p_max if what_if.p_max is not None else cfg.p_max,
+        what_if.supersede if what_if.supersede is not None else cfg.supersede,
+    )
+
