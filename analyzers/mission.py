@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from bbs_replay.runlog import RunLog
+
 from .influence import NS, EffectorInfluence, Window, log_window
 
 LEG_KEYS = ("leg", "label", "start_s", "end_s", "ticks", "effector", "leader", "leader_share",
@@ -35,12 +37,12 @@ class Leg:
     end_ns: int
 
 
-def mission(log: Any) -> dict[str, Any] | None:
+def mission(log: RunLog) -> dict[str, Any] | None:
     """The mission metrics the log holds (``bbs.summary``), or None."""
-    return dict(log.mission) if getattr(log, "mission", None) else None
+    return dict(log.mission) if log.mission else None
 
 
-def _buoys_and_pass_distance(log: Any) -> tuple[list[tuple[float, float]], float] | None:
+def _buoys_and_pass_distance(log: RunLog) -> tuple[list[tuple[float, float]], float] | None:
     geometry = getattr(log, "geometry", None) or {}
     buoys = [(float(b["x"]), float(b["y"])) for b in geometry.get("buoys", []) if "x" in b]
     pass_m: float | None = None
@@ -60,7 +62,7 @@ def _buoys_and_pass_distance(log: Any) -> tuple[list[tuple[float, float]], float
     return buoys, pass_m
 
 
-def pass_times(log: Any) -> tuple[list[tuple[int, int]], str]:
+def pass_times(log: RunLog) -> tuple[list[tuple[int, int]], str]:
     """``[(t_ns, buoy index)]`` of each buoy passed, and where they came from (a note)."""
     boat = getattr(log, "boat", None)
     if boat is not None and boat.height and "buoys_passed" in boat.columns:
@@ -89,7 +91,7 @@ def pass_times(log: Any) -> tuple[list[tuple[int, int]], str]:
                  "pass times are snapshot times")  # fmt: skip
 
 
-def legs(log: Any, window: Window) -> tuple[list[Leg], str]:
+def legs(log: RunLog, window: Window) -> tuple[list[Leg], str]:
     """The legs of the run (log start -> buoy 1 -> ... -> log end) that overlap ``window``,
     clipped to it, and where the pass times came from."""
     passes, note = pass_times(log)

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from bbs_replay.replay import Prepared
+from bbs_replay.runlog import RunLog
 
 from .influence import Window, vote_stats
 from .ticks import TickWeights, tick_weights
@@ -58,7 +59,7 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> float | None:
 
 
 def seed_claim(
-    log: Any,
+    log: RunLog,
     prep: Prepared,
     window: Window,
     known: Mapping[tuple[str, str], TickWeights] | None = None,

@@ -95,9 +95,9 @@ def summarize_run(path: str | Path) -> dict[str, Any]:
             info = _summarize(s)
             if info["kind"] != "bbs":
                 return info
-            from .reader import _config
+            from .reader import config_of
 
-            config = _config(s)
+            config = config_of(s)
             info.update(_run_part(s, config, info))
             return info
     finally:

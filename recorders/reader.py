@@ -60,7 +60,7 @@ def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = 
     each path decoded (``bulk_rows``, ``generic_rows``)."""
     s = scan(path)
     try:
-        config = _config(s)
+        config = config_of(s)
         loader = _Loader(s, config, bulk)
         with corrupt_as_log_error(path):
             log = loader.run()
@@ -76,13 +76,14 @@ def read_config(path: str | Path) -> tuple[RunConfig, Scan]:
     """The run configuration and the scan (caller closes it); LogError if not a bbs log."""
     s = scan(path)
     try:
-        return _config(s), s
+        return config_of(s), s
     except LogError:
         s.close()
         raise
 
 
-def _config(s: Scan) -> RunConfig:
+def config_of(s: Scan) -> RunConfig:
+    """The typed ``bbs.run`` metadata of a scanned file (a LogError if it is not a bbs log)."""
     md = s.metadata.get("bbs.run")
     if md is None:
         raise LogError(f"{s.path}: an MCAP file but not a bbs log (no bbs.run metadata)")
