@@ -87,7 +87,9 @@ def resolve_window(log: RunLog, start_ns: int | None = None, end_ns: int | None 
             f"[0 s, {sec(whole.end_ns)})"
         )
     if e <= s:
-        raise ConfigError(f"the window is empty: --end ({sec(e)}) must be after --start ({sec(s)})")
+        raise ConfigError(
+            f"the window is empty: its end ({sec(e)}) must be after its start ({sec(s)})"
+        )
     w = Window(max(s, whole.start_ns), min(e, whole.end_ns))
     t = log.outputs["t_ns"].to_numpy()
     if not w.mask(t).any():
