@@ -1,21 +1,31 @@
 """Leave-one-out effects and exact Shapley values of an effector's output.
 
-The game at each tick: the players are the behaviors that voted on the effector, and
-``v(S)`` is the output re-fused as if only the behaviors in ``S`` had voted (same ticks, same
-idle rule and clamp; ``v(∅)`` is the idle output). The Shapley value of behavior ``b`` is
+The game at each tick: the players are the behaviors that voted on the effector, and a
+coalition ``S`` is worth how close the output re-fused as if only the behaviors in ``S`` had
+voted (same ticks, same idle rule and clamp) comes to the output that was produced:
 
-    phi_b = sum over S ∌ b of |S|! (n - |S| - 1)! / n! * (v(S ∪ {b}) - v(S))
+    w(S) = -|out(S) - out(all)|        (out(∅) is the idle output)
 
-and the values add up to ``v(all) - v(∅)`` at every tick. With ``n`` behaviors that takes
-``2^n`` coalitions per tick, so exact values are computed for at most :data:`MAX_SHAPLEY`
-behaviors per effector.
+The Shapley value of behavior ``b`` is
 
-For ``weighted`` with supersede (one slot per behavior) all coalitions are fused at once,
+    phi_b = sum over S ∌ b of |S|! (n - |S| - 1)! / n! * (w(S ∪ {b}) - w(S))
+
+and the values add up to ``|out(all) - out(∅)|`` at every tick. A behavior gets a positive
+value for bringing the output to what it was, a negative one for pulling away from it. This
+baseline is chosen so that an overriding behavior is never credited below the one it
+overrides: a ``p_max`` e-stop holding the output at 0 (the idle value) against a behavior
+voting 1 gets +0.5 and the overridden behavior -0.5 (measured from the idle output instead,
+the signs would invert: the e-stop "moved" nothing). See ``docs/analyzers.md``.
+
+With ``n`` behaviors that takes ``2^n`` coalitions per tick, so exact values are computed for
+at most :data:`MAX_SHAPLEY` behaviors per effector.
+
+For Equation 1 with supersede (one slot per behavior) all coalitions are fused at once,
 vectorized over coalitions and ticks: the sums of Equation 1 become the slot table's rows
-summed over each coalition (built by doubling), in blocks of ticks. (These
-sums are not in the replayer's bit-exact order; they agree with it to rounding, about 1e-15.)
-For other policies each coalition is one replay of the prepared log with only its behaviors'
-votes (:func:`~bbs_replay.replay.replay_prepared`; the log is prepared once).
+summed over each coalition (built by doubling), in blocks of ticks. (These sums are not in the
+replayer's bit-exact order; they agree with it to rounding, about 1e-15.) For other policies
+each coalition is one replay of the prepared log with only its behaviors' votes
+(:func:`~bbs_replay.replay.replay_prepared`; the log is prepared once).
 """
 
 from __future__ import annotations
@@ -34,6 +44,13 @@ MAX_SHAPLEY = 10
 #: generic (per-coalition replay) Shapley only below this many vote-replays (votes x 2^n)
 GENERIC_BUDGET = 4_000_000
 _BLOCK_CELLS = 1 << 17
+
+
+def closeness(out: np.ndarray) -> np.ndarray:
+    """The game's worth of each coalition (rows of ``out``, the last the grand coalition):
+    ``-|v(S) - v(all)|``, how close the output with only ``S`` voting comes to the output
+    that was produced."""
+    return np.asarray(-np.abs(out - out[-1:]))
 
 
 def coalitions(nb: int) -> np.ndarray:
@@ -155,7 +172,7 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
                 prev = np.searchsorted(busy, where_idle) - 1
                 row[where_idle] = np.where(prev >= 0, row[busy[np.maximum(prev, 0)]], held[kk])
             held = out[:, -1].copy()
-        phi[:, a:b] = _phi(out, nb)
+        phi[:, a:b] = _phi(closeness(out), nb)
     return phi
 
 
@@ -182,6 +199,6 @@ def shapley_generic(prep: Prepared, effector: str, policy: Policy, behaviors: li
     for row in mem:
         keep = [b for b, k in zip(behaviors, row.tolist(), strict=True) if k]
         values.append(replay_prepared(prep, effector, policy, behaviors=keep).value)
-    v = np.vstack(values)
+    v = closeness(np.vstack(values))
     phi: np.ndarray = shapley_matrix(nb) @ v
     return phi

@@ -144,20 +144,19 @@ def _generic(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
                             supersede=pol.uses_supersede(prep.supersede)):  # fmt: skip
         i, live, m = tk.index, tk.live, tk.mode
         value[i], mode[i], clamped[i] = tk.value, int(m), tk.clamped
-        any_pos = False
         for vote in live:
             j = index[vote.behavior]
             live_m[j, i] = True
             count[j, i] += 1
-            any_pos = any_pos or vote.priority > 0.0
-        if any_pos:
-            for vote in live:
-                if vote.priority == 0.0:
-                    supp[index[vote.behavior], i] = True
         if m is Mode.OVERRIDE and tk.winner in index:
             over[index[tk.winner], i] = True
-        for b, share in attr.shares(live, tk.context, tk.fusion).items():
+        shares = attr.shares(live, tk.context, tk.fusion)
+        for b, share in shares.items():
             weight[index[b], i] += share
+        if shares:  # suppressed: a live zero-priority vote the policy gave no share
+            for vote in live:
+                if vote.priority == 0.0 and shares.get(vote.behavior, 0.0) == 0.0:
+                    supp[index[vote.behavior], i] = True
     sh = Shares(live_m, count, weight, over, supp)
     rep = Replayed(pol.name, effector, ticks, value, mode, [], count.sum(axis=0), clamped)
     return _tw(prep, effector, pol, sh, rep, "generic")

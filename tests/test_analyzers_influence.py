@@ -60,9 +60,10 @@ def test_two_fixed_priorities_weight_shares_loo_and_shapley() -> None:
     # without a the output is 4 (|3 - 4| = 1), without b it is 0 (|3 - 0| = 3)
     assert r["a"]["loo_mean_abs"] == pytest.approx(1.0, abs=TOL)
     assert r["b"]["loo_mean_abs"] == pytest.approx(3.0, abs=TOL)
-    # v(∅)=0, v(a)=0, v(b)=4, v(ab)=3: phi_a = (0 + (3-4))/2, phi_b = (4 + 3)/2
-    assert r["a"]["shapley_mean"] == pytest.approx(-0.5, abs=TOL)
-    assert r["b"]["shapley_mean"] == pytest.approx(3.5, abs=TOL)
+    # outputs out(∅)=0, out(a)=0, out(b)=4, out(ab)=3; the closeness game w(S) = -|out(S) - 3|:
+    # w(∅)=-3, w(a)=-3, w(b)=-1, w(ab)=0: phi_a = (0 + 1)/2, phi_b = (2 + 3)/2
+    assert r["a"]["shapley_mean"] == pytest.approx(0.5, abs=TOL)
+    assert r["b"]["shapley_mean"] == pytest.approx(2.5, abs=TOL)
     assert r["a"]["shapley_mean_abs"] == pytest.approx(0.5, abs=TOL)
     assert r["a"]["override_share"] == 0.0 and r["a"]["suppressed_share"] == 0.0
     assert r["a"]["vote_rate_hz"] == pytest.approx(10.0, abs=TOL)

@@ -1,4 +1,5 @@
-"""Shapley values: efficiency at every tick, agreement with a brute force over coalitions."""
+"""Shapley values of the closeness game: efficiency at every tick, agreement with a brute
+force over coalitions, and the documented e-stop example."""
 
 from __future__ import annotations
 
@@ -60,10 +61,10 @@ def _check_efficiency(log: RunLog) -> None:
         nb = len(table.behaviors)
         empty = fuse_slots(table, prep.specs[eff], prep.p_max, include=np.zeros(nb, bool)).value
         logged = log.outputs.filter(log.outputs["effector"] == eff)["value"].to_numpy()
-        np.testing.assert_allclose(ei.phi.sum(axis=0), logged - empty, rtol=0, atol=TOL)
+        np.testing.assert_allclose(ei.phi.sum(axis=0), np.abs(logged - empty), rtol=0, atol=TOL)
 
 
-def test_shapley_values_sum_to_output_minus_empty_output_on_the_simulation(
+def test_shapley_values_sum_to_the_distance_from_the_empty_output_on_the_simulation(
     sim_log: RunLog,
 ) -> None:
     _check_efficiency(sim_log)
@@ -91,6 +92,7 @@ def test_shapley_matches_brute_force_over_coalitions(
     nb = len(table.behaviors)
     values = np.vstack([fuse_slots(table, spec, prep.p_max, include=m).value
                         for m in coalitions(nb)])  # fmt: skip
+    values = -np.abs(values - values[-1])  # the closeness game
     expected = np.zeros((nb, values.shape[1]))
     for k, m in enumerate(coalitions(nb)):
         for j in range(nb):
@@ -118,7 +120,7 @@ def test_generic_policy_shapley_efficiency() -> None:
         assert ei.phi is not None and ei.tw.value is not None
         names = ei.tw.behaviors
         empty = replay_log(log, policy, WhatIf(drop=tuple(names)))["out"].value
-        np.testing.assert_allclose(ei.phi.sum(axis=0), ei.tw.value - empty, atol=TOL)
+        np.testing.assert_allclose(ei.phi.sum(axis=0), np.abs(ei.tw.value - empty), atol=TOL)
 
 
 def test_shapley_capped_by_the_number_of_behaviors() -> None:
@@ -127,3 +129,25 @@ def test_shapley_capped_by_the_number_of_behaviors() -> None:
     ei = analyze_effector(prep, "out", "weighted", max_shapley=3)
     assert ei.phi is None
     assert ei.shapley_note is not None and "at most 3" in ei.shapley_note
+
+
+@pytest.mark.parametrize("policy", ["weighted", "priority_wta"])
+def test_an_estop_holding_the_idle_value_is_credited_not_the_one_it_overrides(
+    policy: str,
+) -> None:
+    """docs/analyzers.md: a p_max e-stop holds the output at 0, the idle value, against a
+    behavior voting 1: the e-stop gets +0.5 per tick, the overridden one -0.5."""
+    agent = Agent(p_max=P_MAX)
+    agent.add(
+        Fixed("estop", hz(10), [Ballot("out", 0.0, P_MAX, millis(300))]),
+        Fixed("go", hz(10), [Ballot("out", 1.0, 5.0, millis(300))]),
+        Effector("out", hz(10), idle=Idle.fixed(0.0)),
+    )
+    sink = MemorySink()
+    agent.run(seconds(2), seed=1, sinks=[sink])
+    ei = influence(from_memory(sink), policy)["out"]
+    assert ei.phi is not None
+    j = {b: k for k, b in enumerate(ei.tw.behaviors)}
+    np.testing.assert_allclose(ei.phi[j["estop"]], 0.5, atol=1e-12)
+    np.testing.assert_allclose(ei.phi[j["go"]], -0.5, atol=1e-12)
+    np.testing.assert_allclose(ei.tw.weight[j["estop"]], 1.0)

@@ -108,11 +108,15 @@ def test_weighted_median() -> None:
     assert replay("weighted_median", heavy, np.array([0])).value.tolist() == [100.0]
 
 
-def test_decay_weights_fall_over_the_lifetime() -> None:
+def test_decay_weights_fall_exponentially_with_age() -> None:
     stream = [v("a", 0, 0.0, 1, 1000, 0), v("b", 500, 10.0, 1, 1000, 1)]
-    # t=500: a at age 500/1000 weighs 0.5, b fresh weighs 1: (0*0.5 + 10*1)/1.5
+    # t=500: a at age 0.5 s weighs exp(-0.5/0.25), b fresh weighs 1
     out = replay("decay", stream, np.array([500]) * MS).value[0]
-    assert out == pytest.approx(10 / 1.5, rel=1e-15)
+    assert out == pytest.approx(10 / (1 + math.exp(-2.0)), rel=1e-15)
+    # the time constant is a parameter, recorded in the policy's name
+    rep = replay("decay:tau=500ms", stream, np.array([500]) * MS)
+    assert rep.policy == "decay:tau=0.5s"
+    assert rep.value[0] == pytest.approx(10 / (1 + math.exp(-1.0)), rel=1e-15)
 
 
 def test_rate_normalized_gives_each_behavior_its_priority() -> None:
@@ -143,7 +147,7 @@ def test_the_override_and_zero_priority_rules_hold_in_the_derived_policies() -> 
     for name in ("weighted", "weighted_median", "decay", "rate_normalized"):
         rep = replay(name, zeros, np.array([0]))
         assert rep.mode.tolist() == [Mode.FALLBACK], name
-        assert math.isclose(rep.value[0], 3.0 if name != "weighted_median" else 2.0), name
+        assert math.isclose(rep.value[0], 3.0), name
 
 
 def _frame(stream: list[Vote]):

@@ -67,13 +67,31 @@ def test_a_user_policy_with_its_own_attribution_gets_it(picker_module: str) -> N
 def test_a_bare_function_gets_the_generic_attribution_and_the_report_says_so(
     picker_module: str,
 ) -> None:
+    """A user policy that picks one behavior's vote gives that behavior 1 (issue 11), even
+    without declaring an attribution; the report says the generic one was used."""
     rep = build_report(_log(), policies=[f"{picker_module}:pick_low"], shapley=False,
                        with_seed_claim=False)  # fmt: skip
     rows = [r for r in rep["rows"] if r["policy"] == f"{picker_module}:pick_low"]
     share = by_behavior(rows, "weight_share")
-    # the generic attribution: priority weights 1 : 3 at every non-idle tick
-    assert share[("out", "b")] == pytest.approx(3 * share[("out", "a")])
+    # the generic attribution: the vote whose value is the output
+    assert share[("out", "a")] == 1.0 and share[("out", "b")] == 0.0
     assert any(f"'{picker_module}:pick_low' declares no attribution" in n for n in rep["notes"])
+
+
+def test_a_bare_mean_gets_priority_weights_from_the_generic_attribution(
+    picker_module: str, tmp_path: Path
+) -> None:
+    (tmp_path / "meanmod.py").write_text(
+        "def mean(live, ctx):\n"
+        "    return sum(v.value for v in live) / len(live) if live else None\n"
+    )
+    try:
+        rep = build_report(_log(), policies=["meanmod:mean"], shapley=False,
+                           with_seed_claim=False)  # fmt: skip
+    finally:
+        sys.modules.pop("meanmod", None)
+    share = by_behavior([r for r in rep["rows"] if r["policy"] == "meanmod:mean"], "weight_share")
+    assert share[("out", "b")] == pytest.approx(3 * share[("out", "a")])
 
 
 @pytest.mark.parametrize("pol", available(), ids=lambda p: p.name)

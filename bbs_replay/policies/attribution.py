@@ -107,7 +107,7 @@ class Attribution:
                                     consume_once=consume_once, p_max=p_max)  # fmt: skip
 
 
-def _winner_first(weights: WeightsFn) -> WeightsFn:
+def winner_first(weights: WeightsFn) -> WeightsFn:
     """A named winner (an override, a pick) produced the output alone: its latest live vote
     weighs 1; otherwise ``weights`` decide."""
 
@@ -131,47 +131,29 @@ def _equal(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> Sequence[f
     return [1.0] * len(live)
 
 
-def _per_behavior_rate(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> Sequence[float]:
-    counts: dict[str, int] = {}
-    for v in live:
-        counts[v.behavior] = counts.get(v.behavior, 0) + 1
-    return [v.priority / counts[v.behavior] for v in live]
-
-
-def _linear_decay(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> Sequence[float]:
-    t = ctx.t_ns
-    return [v.priority * max(0.0, 1.0 - (t - v.arrival_ns) / v.lifetime_ns) for v in live]
-
-
 PRIORITY = Attribution(
     "priority",
     "the override winner, else each counted vote's priority over the sum (the seed's weights)",
-    _winner_first(_priority),
+    winner_first(_priority),
     equation1=True,
 )
-NOMINAL_PRIORITY = Attribution(
-    "nominal priority",
-    "the override winner, else each vote's nominal priority over the sum",
-    _winner_first(_priority),
-)
-EQUAL = Attribution("equal", "every live vote an equal share", _winner_first(_equal))
-RATE_NORMALIZED = Attribution(
-    "rate-normalized priority",
-    "the override winner, else priority over its behavior's live-vote count",
-    _winner_first(_per_behavior_rate),
-)
-LINEAR_DECAY = Attribution(
-    "decayed priority",
-    "the override winner, else priority times the vote's remaining life fraction",
-    _winner_first(_linear_decay),
-)
+EQUAL = Attribution("equal", "every live vote an equal share", winner_first(_equal))
 WINNER = Attribution(
-    "winner", "the named winner alone (else priority weights)", _winner_first(_priority)
+    "winner", "the named winner alone (else priority weights)", winner_first(_priority)
 )
+
+
+def _picked_or_priority(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> Sequence[float]:
+    """The votes whose value is the output (a pick), else the priorities."""
+    picked = [1.0 if v.value == fusion.value else 0.0 for v in live]
+    return picked if any(picked) else [v.priority for v in live]
+
+
 GENERIC = Attribution(
     "generic",
-    "the policy declares no attribution: the named winner, else priority weights",
-    _winner_first(_priority),
+    "the policy declares no attribution: the named winner, else the votes whose value is "
+    "the output, else priority weights",
+    winner_first(_picked_or_priority),
     generic=True,
 )
 

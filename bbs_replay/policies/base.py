@@ -9,8 +9,8 @@ at a tick. Nothing outside the policy decides anything by its name.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 from ..errors import PolicyError
@@ -23,6 +23,23 @@ if TYPE_CHECKING:
     from .batch import BatchFn
 
 LiveRule = Literal["lifetime", "consume_once"]
+ParamKind = Literal["duration", "float"]
+
+
+@dataclass(frozen=True)
+class Param:
+    """A policy parameter, given as ``NAME:KEY=VALUE,...`` (``decay:tau=0.2s``).
+
+    ``duration`` values are integer nanoseconds, written with a unit (``ns``, ``us``,
+    ``ms``, ``s``, ``min``; a bare number is seconds); ``float`` values are plain numbers in
+    the effector's units. Values must satisfy ``lo < x <= hi``."""
+
+    key: str
+    kind: ParamKind
+    default: float | int
+    doc: str
+    lo: float = 0.0
+    hi: float = 1e12
 
 
 @dataclass(frozen=True)
@@ -45,6 +62,11 @@ class Policy:
     supersede: bool | None = None
     attribution: Attribution | None = None
     batch: BatchFn | None = None
+    #: the parameters the policy takes, and a builder of the policy with given values
+    params: tuple[Param, ...] = ()
+    configure: Callable[[Mapping[str, float | int]], Policy] | None = None
+    #: this instance's parameter values (all of ``params``; empty for a plain policy)
+    settings: Mapping[str, float | int] = field(default_factory=dict)
 
     def uses_supersede(self, run_supersede: bool) -> bool:
         return run_supersede if self.supersede is None else self.supersede
@@ -98,5 +120,3 @@ class Policy:
 def run_policy(policy: Policy, live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """``policy.run(live, ctx)``: the normalized answer of one tick."""
     return policy.run(live, ctx)
-
-

@@ -10,21 +10,15 @@ form (``batch.py``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from ..fusion import FuseContext, Fusion, bound, plain_mean, top_vote
 from ..records import Mode
 from ..vote import Vote
-from .attribution import (
-    EQUAL,
-    LINEAR_DECAY,
-    NOMINAL_PRIORITY,
-    PRIORITY,
-    RATE_NORMALIZED,
-    WINNER,
-)
+from .attribution import EQUAL, PRIORITY, WINNER, Attribution, winner_first
+from .base import Param, Policy
 from .batch import weighted_block
-from .registry import policy
+from .registry import policy, register
 
 
 def special_cases(
@@ -148,24 +142,53 @@ def consume_once(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     return weighted(live, ctx)
 
 
+def _counted(live: Sequence[Vote]) -> list[Vote]:
+    """The votes Equation 1 combines: the positive-priority ones, or all when none is."""
+    pos = [v for v in live if v.priority > 0.0]
+    return pos if pos else list(live)
+
+
+def _per_behavior(votes: Sequence[Vote]) -> list[float]:
+    """``1 / (votes of the same behavior)`` per vote: each behavior weighs 1 in total."""
+    counts: dict[str, int] = {}
+    for v in votes:
+        counts[v.behavior] = counts.get(v.behavior, 0) + 1
+    return [1.0 / counts[v.behavior] for v in votes]
+
+
+def _rate_weights(votes: Sequence[Vote]) -> list[float]:
+    """rate_normalized's weight of each counted vote: its priority over its behavior's count
+    among the counted votes; in the fallback (all priority 0) ``1 / count``."""
+    share = _per_behavior(votes)
+    if any(v.priority > 0.0 for v in votes):
+        return [v.priority * s for v, s in zip(votes, share, strict=True)]
+    return share
+
+
+def _rate_attribution(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
+    counted = {id(v): w for v, w in zip(_counted(live), _rate_weights(_counted(live)),
+                                        strict=True)}  # fmt: skip
+    return [counted.get(id(v), 0.0) for v in live]
+
+
 @policy(
     "rate_normalized",
-    "every live vote counts, priority divided by its behavior's live-vote count",
+    "every live vote counts; a behavior's priority is shared among its votes",
     supersede=False,
-    attribution=RATE_NORMALIZED,
+    attribution=Attribution(
+        "rate-normalized priority",
+        "the override winner, else each counted vote's priority over its behavior's counted "
+        "votes, normalized",
+        winner_first(_rate_attribution),
+    ),
 )
 def rate_normalized(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-    """Lifetimes without supersede, but each vote's priority divided by the number of live
-    votes of its behavior, so every behavior weighs its (mean) priority whatever its vote
-    rate: another fix for the fast-behavior bias, keeping every vote's value."""
-    counts: dict[str, int] = {}
-    for v in live:
-        counts[v.behavior] = counts.get(v.behavior, 0) + 1
-
-    def combine(votes: Sequence[Vote]) -> float:
-        return weighted_mean(votes, [v.priority / counts[v.behavior] for v in votes])
-
-    return special_cases(live, ctx, combine)
+    """Lifetimes without supersede, but every behavior weighs its mean priority whatever its
+    vote rate: among the votes Equation 1 counts (the positive-priority ones; all of them in
+    the fallback), each vote's priority is divided by the number of counted votes of its
+    behavior. In the fallback (only zero-priority votes live) each behavior weighs 1, shared
+    among its votes, so the bias stays out there too. Keeps the seed's override."""
+    return special_cases(live, ctx, lambda votes: weighted_mean(votes, _rate_weights(votes)))
 
 
 # --------------------------------------------------------------------------- other arbiters
@@ -194,8 +217,9 @@ def _highest(live: Sequence[Vote]) -> Vote:
 )
 def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The live vote of highest priority decides alone; ties go to the latest arrival
-    (largest ``(arrival, seq)``), as a multiplexer such as ROS twist_mux picks its input.
-    Mode ``OVERRIDE`` when the winner has ``p_max``, ``FALLBACK`` when it has priority 0,
+    (largest ``(arrival, seq)``). (ROS twist_mux, which this resembles, breaks ties by the
+    order of its configuration instead.) Mode ``OVERRIDE`` when the winner has ``p_max``,
+    ``FALLBACK`` when it has priority 0,
     else ``FUSED``; the winner is always named."""
     if not live:
         return Fusion(None, Mode.IDLE)
@@ -227,92 +251,190 @@ def wta_incumbent(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     return Fusion(top.value, mode_of(top.priority, ctx.p_max), top.behavior)
 
 
+def _median_picks(votes: Sequence[Vote]) -> tuple[float, list[tuple[Vote, float]]]:
+    """The symmetric weighted median of the votes and who produced it.
+
+    Weights are the priorities (all 1 when none is positive). The lower median ``L`` is the
+    first value, in ascending order, at which the cumulative weight reaches half the total;
+    the upper median ``U`` the first, in descending order, at which it does. The median is
+    ``L`` when ``L == U``, else ``(L + U) / 2``, so negating every vote negates the median
+    exactly. The picks: the votes at ``L`` and at ``U`` (half each when they differ), each
+    side shared by priority."""
+    weights = [v.priority for v in votes]
+    if not any(w > 0.0 for w in weights):
+        weights = [1.0] * len(votes)
+    order = sorted(range(len(votes)), key=lambda k: votes[k].value)  # stable
+    total = 0.0
+    for w in weights:
+        total += w
+    half = total / 2.0
+
+    def first(indices: list[int]) -> float:
+        acc = 0.0
+        for k in indices:
+            acc += weights[k]
+            if acc >= half:
+                return votes[k].value
+        return votes[indices[-1]].value
+
+    lo, hi = first(order), first(order[::-1])
+    value = lo if lo == hi else (lo + hi) / 2.0
+    picks: list[tuple[Vote, float]] = []
+    for side, part in ((lo, 0.5), (hi, 0.5)) if lo != hi else ((lo, 1.0),):
+        at = [k for k in range(len(votes)) if votes[k].value == side]
+        wsum = math.fsum(weights[k] for k in at)
+        picks += [(votes[k], part * weights[k] / wsum if wsum > 0 else part / len(at))
+                  for k in at]  # fmt: skip
+    return value, picks
+
+
+def _median_attribution(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
+    share = {id(v): w for v, w in _median_picks(_counted(live))[1]}
+    return [share.get(id(v), 0.0) for v in live]
+
+
 @policy(
     "weighted_median",
-    "the priority-weighted median, with the seed's special cases",
-    attribution=NOMINAL_PRIORITY,
+    "the priority-weighted median (symmetric), with the seed's special cases",
+    attribution=Attribution(
+        "median pick",
+        "the override winner, else the vote(s) at the weighted median (half each to the two "
+        "middle votes when it falls between them)",
+        winner_first(_median_attribution),
+    ),
 )
 def weighted_median(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-    """The seed's special cases, but the positive-priority votes combine by their weighted
-    median: sorted by value (then behavior, arrival, seq), the first value at which the
-    cumulative priority reaches half the total. Robust to one extreme vote; the fallback is
-    the plain (lower) median of the zero-priority votes."""
-
-    def combine(votes: Sequence[Vote]) -> float:
-        ordered = sorted(votes, key=lambda v: v.value)  # stable: ties keep summation order
-        weights = [v.priority for v in ordered]
-        total = 0.0
-        for w in weights:
-            total += w
-        if total <= 0.0:
-            weights = [1.0] * len(ordered)
-            total = float(len(ordered))
-        acc = 0.0
-        for v, w in zip(ordered, weights, strict=True):
-            acc += w
-            if acc >= total / 2.0:
-                return v.value
-        return ordered[-1].value
-
-    return special_cases(live, ctx, combine)
+    """The seed's special cases, but the counted votes combine by their symmetric
+    priority-weighted median (:func:`_median_picks`): robust to one extreme vote, and
+    mirror-symmetric (the median of (0, 10) is 5, of (0, -10) is -5). The fallback is the
+    same median of the zero-priority votes with equal weights."""
+    return special_cases(live, ctx, lambda votes: _median_picks(votes)[0])
 
 
-@policy(
-    "decay",
-    "weighted, each vote's weight falling linearly to zero over its lifetime",
-    attribution=LINEAR_DECAY,
-)
-def decay(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-    """The seed's special cases, with each positive vote weighted ``p * (1 - age/lifetime)``
-    (``age = t - arrival``): fresh votes count fully, old ones fade instead of dropping out
-    at once. The fallback is the plain mean."""
-    t = ctx.t_ns
-
-    def combine(votes: Sequence[Vote]) -> float:
-        weights = [v.priority * (1.0 - (t - v.arrival_ns) / v.lifetime_ns) for v in votes]
-        return weighted_mean(votes, weights)
-
-    return special_cases(live, ctx, combine)
+DECAY_TAU_NS = 250_000_000
 
 
-DAMN_CANDIDATES = 101
-DAMN_WIDTH = 0.1  # kernel sigma as a fraction of the candidates' span
+def _decay_weights(votes: Sequence[Vote], t_ns: int, tau_ns: int) -> list[float]:
+    return [v.priority * math.exp(-(t_ns - v.arrival_ns) / tau_ns) for v in votes]
 
 
-@policy(
-    "damn",
-    "command voting (DAMN): priority-weighted kernels over candidates, the argmax",
-    attribution=NOMINAL_PRIORITY,
-)
-def damn(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-    """Command arbitration by voting, after Rosenblatt's DAMN: each counted vote spreads
-    its priority over candidate values with a Gaussian kernel around its value; the
-    candidate with the highest total wins (the first on ties). Candidates: 101 evenly
-    spaced over the effector's range when it is finite, else over the votes' range; the
-    kernel's sigma is a tenth of that span. Unlike a mean, two opposed votes (pass left,
-    pass right) give one of them, not the average between them. Keeps the seed's special
-    cases; zero-priority votes weigh 1 in the fallback."""
+def make_decay(settings: Mapping[str, float | int]) -> Policy:
+    """``decay`` with the time constant ``tau`` (ns)."""
+    tau = int(settings["tau"])
 
-    def combine(votes: Sequence[Vote]) -> float:
-        xs = [v.value for v in votes]
-        ws = [v.priority if v.priority > 0.0 else 1.0 for v in votes]
-        if math.isfinite(ctx.lo) and math.isfinite(ctx.hi) and ctx.hi > ctx.lo:
-            lo, hi = ctx.lo, ctx.hi
-        else:
-            lo, hi = min(xs), max(xs)
-        if hi <= lo:
-            return lo
-        span = hi - lo
-        inv2s2 = 1.0 / (2.0 * (DAMN_WIDTH * span) ** 2)
-        best_c, best_score = lo, -math.inf
-        for k in range(DAMN_CANDIDATES):
-            c = lo + span * k / (DAMN_CANDIDATES - 1)
-            score = 0.0
-            for x, w in zip(xs, ws, strict=True):
-                d = c - x
-                score += w * math.exp(-d * d * inv2s2)
-            if score > best_score:
-                best_c, best_score = c, score
-        return best_c
+    def decay(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
+        """The seed's special cases, with each counted vote weighted
+        ``p * exp(-age / tau)`` (``age = t - arrival``, ``tau`` 0.25 s unless given as
+        ``decay:tau=...``): fresh votes count fully, older ones fade exponentially while
+        they are live instead of counting fully until they drop out. The fallback is the
+        plain mean."""
+        t = ctx.t_ns
+        # (in the fallback every weight is 0, and weighted_mean gives the plain mean)
+        return special_cases(
+            live, ctx, lambda votes: weighted_mean(votes, _decay_weights(votes, t, tau))
+        )
 
-    return special_cases(live, ctx, combine)
+    def weights(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
+        counted = _counted(live)
+        w = dict(zip(map(id, counted), _decay_weights(counted, ctx.t_ns, tau), strict=True))
+        if not any(x > 0.0 for x in w.values()):  # the fallback: the plain mean's weights
+            w = dict.fromkeys(w, 1.0)
+        return [w.get(id(v), 0.0) for v in live]
+
+    return Policy(
+        "decay", decay, "weighted, each vote's weight decaying exponentially with its age",
+        attribution=Attribution(
+            "decayed priority",
+            "the override winner, else each counted vote's p * exp(-age/tau), normalized",
+            winner_first(weights),
+        ),
+        params=(Param("tau", "duration", DECAY_TAU_NS, "the time constant of the decay"),),
+        configure=make_decay,
+    )  # fmt: skip
+
+
+register(make_decay({"tau": DECAY_TAU_NS}))
+
+
+DAMN_STEP = 0.01  # candidate spacing, in the effector's units
+DAMN_SIGMA = 0.1  # the kernel's standard deviation, in the effector's units
+DAMN_MAX_CANDIDATES = 20_001
+
+
+def _damn_pick(
+    votes: Sequence[Vote], lo: float, hi: float, step: float, sigma: float
+) -> tuple[float, list[float]]:
+    """The winning candidate and each vote's kernel support for it (``w * K(c - x)``)."""
+    xs = [bound(v.value, lo, hi) for v in votes]  # beyond the range: a vote for its edge
+    ws = [v.priority if v.priority > 0.0 else 1.0 for v in votes]
+    a = max(min(xs) - 4.0 * sigma, lo)
+    b = min(max(xs) + 4.0 * sigma, hi)
+    k0, k1 = math.ceil(a / step), math.floor(b / step)
+    if k1 - k0 + 1 > DAMN_MAX_CANDIDATES:  # keep the work bounded: widen the grid
+        scale = math.ceil((k1 - k0 + 1) / DAMN_MAX_CANDIDATES)
+        step *= scale
+        k0, k1 = math.ceil(a / step), math.floor(b / step)
+    cands = [k * step for k in range(k0, k1 + 1)] or [bound(xs[0], lo, hi)]
+    inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    total_w = 0.0
+    mean = 0.0
+    for x, w in zip(xs, ws, strict=True):
+        total_w += w
+        mean += w * x
+    mean /= total_w
+    best_c, best_key = cands[0], (-math.inf, 0.0, 0.0)
+    for c in cands:
+        score = 0.0
+        for x, w in zip(xs, ws, strict=True):
+            d = c - x
+            score += w * math.exp(-d * d * inv2s2)
+        # ties: the candidate nearer the weighted mean, then the one nearer zero
+        key = (score, -abs(c - mean), -abs(c))
+        if key > best_key:
+            best_c, best_key = c, key
+    support = [w * math.exp(-((best_c - x) ** 2) * inv2s2) for x, w in zip(xs, ws, strict=True)]
+    return best_c, support
+
+
+def make_damn(settings: Mapping[str, float | int]) -> Policy:
+    """``damn`` with candidate spacing ``step`` and kernel width ``sigma``."""
+    step, sigma = float(settings["step"]), float(settings["sigma"])
+
+    def damn(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
+        """Command arbitration by voting, after Rosenblatt's DAMN arbiter: the commands are
+        candidates spaced ``step`` apart on a grid anchored at 0 (within the effector's
+        range, and within 4 sigma of the votes); each counted vote spreads its priority over
+        them with a Gaussian kernel of standard deviation ``sigma`` around its value (a
+        value beyond the range votes for the range's edge); the candidate with the highest
+        total wins. ``step`` (0.01) and ``sigma`` (0.1) are in
+        the effector's units, whatever its range (``damn:step=0.05,sigma=0.2``). Ties go to
+        the candidate nearer the votes' weighted mean, then to the one nearer zero. Unlike
+        a mean, two opposed votes (pass left, pass right) give one of them. Keeps the seed's
+        special cases; zero-priority votes weigh 1 in the fallback."""
+        return special_cases(
+            live, ctx, lambda votes: _damn_pick(votes, ctx.lo, ctx.hi, step, sigma)[0]
+        )
+
+    def weights(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
+        counted = _counted(live)
+        sup = _damn_pick(counted, ctx.lo, ctx.hi, step, sigma)[1]
+        w = {id(v): x for v, x in zip(counted, sup, strict=True)}
+        return [w.get(id(v), 0.0) for v in live]
+
+    return Policy(
+        "damn", damn, "command voting (DAMN): Gaussian kernels over candidate commands, the best",
+        attribution=Attribution(
+            "candidate support",
+            "the override winner, else each counted vote's kernel support for the winning "
+            "candidate, normalized",
+            winner_first(weights),
+        ),
+        params=(
+            Param("step", "float", DAMN_STEP, "candidate spacing (effector units)"),
+            Param("sigma", "float", DAMN_SIGMA, "kernel standard deviation (effector units)"),
+        ),
+        configure=make_damn,
+    )  # fmt: skip
+
+
+register(make_damn({"step": DAMN_STEP, "sigma": DAMN_SIGMA}))

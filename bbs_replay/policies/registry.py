@@ -7,10 +7,13 @@ is imported only by :func:`get_policy`, which the user's own command line or API
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import importlib
 import importlib.util
+import math
 import os
+import re
 import sys
 import warnings
 from collections.abc import Callable
@@ -21,7 +24,7 @@ from typing import Any, TypeVar
 
 from ..errors import ConfigError, PolicyError
 from ..fusion import NAME_RE
-from .base import LiveRule, Policy
+from .base import LiveRule, Param, Policy
 
 ENTRY_POINT_GROUP = "bbs_replay.policies"
 F = TypeVar("F", bound=Callable[..., Any])
@@ -72,7 +75,7 @@ def logged_policy(name: str, *, trust: bool = False) -> Policy:
     """The policy a log names, resolved among the built-ins and installed entry points only:
     a log never makes this package import a module. ``trust=True`` (the user's explicit
     choice, e.g. ``--trust-log-policy``) also allows a ``module:function``."""
-    if ":" in name and not trust:
+    if ":" in name and not trust and not _is_configured(name):
         raise PolicyError(
             f"the log names policy {name!r}, a module:function; a log's names are never "
             "imported (name it with --policy to run it, or pass --trust-log-policy)"
@@ -85,6 +88,9 @@ def get_policy(spec: str) -> Policy:
     imports the module: call it with a name the user gave, never with one from a log)."""
     if spec in _REGISTRY:
         return _REGISTRY[spec]
+    if _is_configured(spec):
+        base, _, text = spec.partition(":")
+        return configured(_REGISTRY[base], text)
     if ":" in spec:
         mod_name, _, attr = spec.rpartition(":")
         try:
@@ -107,6 +113,63 @@ def get_policy(spec: str) -> Policy:
     hint = f"did you mean {close[0]!r}? " if close else ""
     known = ", ".join(sorted(_REGISTRY))
     raise PolicyError(f"unknown policy {spec!r} ({hint}known: {known}; or use module:function)")
+
+
+def _is_configured(spec: str) -> bool:
+    """``NAME:KEY=VALUE,...`` with a registered NAME: a policy with parameters (a
+    ``module:function`` never has ``=`` after its colon)."""
+    base, sep, text = spec.partition(":")
+    return bool(sep) and base in _REGISTRY and "=" in text
+
+
+def configured(base: Policy, text: str) -> Policy:
+    """``base`` with the parameters ``KEY=VALUE,...`` of ``text``; its name is canonical
+    (``decay:tau=0.2s``), so every output that names the policy records its values."""
+    if base.configure is None or not base.params:
+        raise PolicyError(f"policy {base.name!r} takes no parameters (got {text!r})")
+    known = {p.key: p for p in base.params}
+    values: dict[str, float | int] = {p.key: p.default for p in base.params}
+    for item in text.split(","):
+        key, eq, raw = item.strip().partition("=")
+        if not eq or key not in known:
+            listing = ", ".join(known)
+            raise PolicyError(
+                f"policy {base.name!r}: {item.strip()!r} is not KEY=VALUE with KEY one of {listing}"
+            )
+        values[key] = _param_value(base.name, known[key], raw.strip())
+    policy = base.configure(values)
+    name = f"{base.name}:" + ",".join(
+        f"{p.key}={format_param(p, values[p.key])}" for p in base.params
+    )
+    return dataclasses.replace(policy, name=name, settings=values)
+
+
+def format_param(p: Param, value: float | int) -> str:
+    """A parameter value as the canonical name writes it (``0.2s``, ``0.05``)."""
+    return f"{value / 1e9:g}s" if p.kind == "duration" else f"{value:g}"
+
+
+_UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000, "min": 60_000_000_000}
+_NUM_RE = re.compile(r"([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?|[-+]?\.\d+(?:[eE][-+]?\d+)?)"
+                     r"(ns|us|ms|s|min)?\Z")  # fmt: skip
+
+
+def _param_value(policy: str, p: Param, raw: str) -> float | int:
+    m = _NUM_RE.match(raw)
+    if not m or (m.group(2) and p.kind != "duration"):
+        unit = " with a unit (e.g. 200ms, 0.2s)" if p.kind == "duration" else ""
+        raise PolicyError(f"policy {policy!r}: {p.key}={raw!r} is not a number{unit}")
+    x = float(m.group(1))
+    value: float | int = x
+    if p.kind == "duration":
+        scaled = x * _UNITS[m.group(2) or "s"]
+        value = round(scaled) if math.isfinite(scaled) else scaled
+    if not (math.isfinite(float(value)) and p.lo < value <= p.hi):
+        raise PolicyError(
+            f"policy {policy!r}: {p.key}={raw!r} must be > {format_param(p, p.lo)} and "
+            f"<= {format_param(p, p.hi)}"
+        )
+    return value
 
 
 def _import_user_module(mod_name: str) -> ModuleType:
