@@ -20,23 +20,25 @@ EFFECTOR_KEYS = (
 
 
 def disagreement(table: SlotTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per tick: whether two or more votes are live, the priority-weighted standard deviation
-    of the live values (weights: priorities of the positive-priority votes; equal weights when
-    none is positive) and their range (max - min, every live vote), over each behavior's
-    latest live vote (the supersede live set)."""
+    """Per tick, over one vote set, the **counted votes**: each behavior's latest live vote
+    (the supersede live set) with a positive priority, or every live vote when none has one
+    (the votes Equation 1 combines). Returns whether two or more votes are counted, the
+    weighted standard deviation of their values (weights: their priorities; equal weights
+    when all are zero) and their range (max - min)."""
     live, pri, val = table.live, table.priority, table.value
-    n_live = live.sum(axis=0)
     pos = live & (pri > 0.0)
+    counted = np.where(pos.any(axis=0), pos, live)
+    n = counted.sum(axis=0)
     w = np.where(pos.any(axis=0), np.where(pos, pri, 0.0), live.astype(np.float64))
     sw = w.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = (w * val).sum(axis=0) / sw
         var = (w * (val - mean) ** 2).sum(axis=0) / sw
     std = np.sqrt(np.maximum(np.nan_to_num(var), 0.0))
-    hi = np.where(live, val, -np.inf).max(axis=0, initial=-np.inf)
-    lo = np.where(live, val, np.inf).min(axis=0, initial=np.inf)
-    rng = np.where(n_live > 0, hi - lo, 0.0)
-    return n_live >= 2, std, rng
+    hi = np.where(counted, val, -np.inf).max(axis=0, initial=-np.inf)
+    lo = np.where(counted, val, np.inf).min(axis=0, initial=np.inf)
+    rng = np.where(n > 0, hi - lo, 0.0)
+    return n >= 2, std, rng
 
 
 def effector_stats(

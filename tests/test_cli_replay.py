@@ -228,3 +228,15 @@ def test_a_policy_object_from_a_user_module(
     assert code == 0, err
     assert "loud" in {r["policy"] for r in json.loads(out)["rows"]}
     sys.modules.pop("objpol", None)
+
+
+def test_series_works_for_any_mix_of_policies(sim_log: Path, tmp_path: Path) -> None:
+    """weighted names no winner (a null column) and priority_wta always does: one file."""
+    out = tmp_path / "mix.parquet"
+    code, _, err = run("replay", str(sim_log), "--policy", "weighted", "--policy",
+                       "priority_wta", "--series", str(out))  # fmt: skip
+    assert code == 0, err
+    df = pl.read_parquet(out)
+    assert set(df["policy"].unique().to_list()) == {"weighted", "priority_wta"}
+    assert df.schema["winner"] == pl.Utf8
+    assert df.filter(pl.col("policy") == "priority_wta")["winner"].null_count() < df.height / 2

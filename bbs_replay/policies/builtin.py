@@ -374,7 +374,9 @@ def _damn_pick(
         scale = math.ceil((k1 - k0 + 1) / DAMN_MAX_CANDIDATES)
         step *= scale
         k0, k1 = math.ceil(a / step), math.floor(b / step)
-    cands = [k * step for k in range(k0, k1 + 1)] or [bound(xs[0], lo, hi)]
+    # the grid, and the votes' own (bounded) values: a sum of kernels peaks between its
+    # centers, so the pick never leaves the votes' range and a lone vote gives its value
+    cands = sorted({*(k * step for k in range(k0, k1 + 1)), *xs})
     inv2s2 = 1.0 / (2.0 * sigma * sigma)
     total_w = 0.0
     mean = 0.0
@@ -403,8 +405,8 @@ def make_damn(settings: Mapping[str, float | int]) -> Policy:
     def damn(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
         """Command arbitration by voting, after Rosenblatt's DAMN arbiter: the commands are
         candidates spaced ``step`` apart on a grid anchored at 0 (within the effector's
-        range, and within 4 sigma of the votes); each counted vote spreads its priority over
-        them with a Gaussian kernel of standard deviation ``sigma`` around its value (a
+        range, and within 4 sigma of the votes), and the votes' own values; each counted
+        vote spreads its priority over them with a Gaussian kernel of standard deviation ``sigma`` around its value (a
         value beyond the range votes for the range's edge); the candidate with the highest
         total wins. ``step`` (0.01) and ``sigma`` (0.1) are in
         the effector's units, whatever its range (``damn:step=0.05,sigma=0.2``). Ties go to

@@ -11,6 +11,9 @@ from ..errors import ConfigError
 from ..records import Mode
 from .result import Replayed
 
+#: ``frac_changed_tol`` counts ticks with ``|d| > CHANGE_TOL * max(1, |live|)``
+CHANGE_TOL = 1e-9
+
 OPEN_LOOP_NOTE = (
     "replay is open-loop: the logged votes were cast while the robot followed the live "
     "outputs, so differences after the first divergence say what the effector would have "
@@ -29,6 +32,8 @@ def compare(live: pl.DataFrame, rep: Replayed) -> dict[str, Any]:
     changed = np.ascontiguousarray(rep.value).view(np.int64) != np.ascontiguousarray(lv).view(
         np.int64
     )
+    # beside the bit-level change, a change beyond rounding noise (CHANGE_TOL, relative)
+    changed_tol = diff > CHANGE_TOL * np.maximum(1.0, np.abs(lv))
     first = int(rep.t_ns[np.argmax(changed)]) if changed.any() else None
     names = {int(m): m.name for m in Mode}
     modes = {m.name: int((rep.mode == int(m)).sum()) for m in Mode}
@@ -50,6 +55,7 @@ def compare(live: pl.DataFrame, rep: Replayed) -> dict[str, Any]:
         "mean_abs_diff": float(diff.mean()) if n else 0.0,
         "rms_diff": float(np.sqrt(np.mean(diff * diff))) if n else 0.0,
         "frac_changed": float(changed.mean()) if n else 0.0,
+        "frac_changed_tol": float(changed_tol.mean()) if n else 0.0,
         "first_divergence_ns": first,
         "frac_mode_changed": float((rep.mode != live_mode_codes).mean()) if n else 0.0,
         "modes": modes,
@@ -71,7 +77,7 @@ def series(live: pl.DataFrame, rep: Replayed) -> pl.DataFrame:
         "abs_diff": np.abs(rep.value - live["value"].to_numpy()),
         "live_mode": live["mode"].to_list(),
         "mode": [names[int(m)] for m in rep.mode.tolist()],
-        "winner": rep.winner,
+        "winner": pl.Series("winner", rep.winner, dtype=pl.Utf8),
         "n_live": rep.n_live,
         "clamped": rep.clamped,
     })  # fmt: skip
