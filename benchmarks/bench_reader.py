@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import random
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -23,9 +24,11 @@ from typing import Any
 
 from bbs_replay import EffectorOutput, MemorySink, Mode, RunSummary, Vote, seconds
 from bbs_replay.sinks import BaseSink, RunInfo
-from recorders import synthetic
 from recorders.reader import load
 from recorders.recorder import McapRecorder
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+import synthetic_agent as synthetic
 
 
 def write_big_log(path: Path, n_messages: int) -> int:

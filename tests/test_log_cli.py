@@ -7,12 +7,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import synthetic_agent as synthetic
 from click.testing import CliRunner
 from mcap.writer import Writer
 
 from bbs_replay import BBSError, LogError, seconds
 from bbs_replay.cli import main
-from recorders import synthetic
 from recorders.info import MISSION_KEYS
 from recorders.reader import load
 from recorders.recorder import McapRecorder

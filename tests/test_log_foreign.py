@@ -10,12 +10,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import synthetic_agent as synthetic
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.writer import CompressionType, IndexType, Writer
 
 from bbs_replay import MemorySink, seconds
 from bbs_replay.runlog import from_memory
-from recorders import synthetic
 from recorders.reader import load
 
 F = descriptor_pb2.FieldDescriptorProto

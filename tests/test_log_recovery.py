@@ -12,6 +12,7 @@ from pathlib import Path
 
 import polars as pl
 import pytest
+import synthetic_agent as synthetic
 from click.testing import CliRunner
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
@@ -19,14 +20,14 @@ from mcap.stream_reader import StreamReader
 from bbs_replay import MemorySink, seconds
 from bbs_replay.cli import main
 from bbs_replay.runlog import from_memory
-from recorders import synthetic
 from recorders.reader import load
 from recorders.recorder import McapRecorder
 
 RECORDER = """
 import sys
+sys.path.insert(0, sys.argv[2])  # tests/, for the test agent
 from bbs_replay import seconds
-from recorders import synthetic
+import synthetic_agent as synthetic
 from recorders.recorder import McapRecorder
 rec = McapRecorder(sys.argv[1], chunk_size=32 * 1024, flush_interval_s=0.1)
 synthetic.agent(3, fast=2).run(seconds(100_000), seed=3, sinks=[rec])
@@ -48,7 +49,8 @@ def complete_chunk_counts(path: Path) -> dict[int, int]:
 
 def test_a_killed_recording_is_recovered(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", RECORDER, str(path)])
+    tests_dir = str(Path(__file__).resolve().parent)
+    proc = subprocess.Popen([sys.executable, "-c", RECORDER, str(path), tests_dir])
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:

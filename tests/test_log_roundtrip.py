@@ -12,10 +12,10 @@ from typing import Any
 
 import polars as pl
 import pytest
+import synthetic_agent as synthetic
 
 from bbs_replay import MemorySink, RunSummary, seconds
 from bbs_replay.runlog import from_memory
-from recorders import synthetic
 from recorders.reader import load
 from recorders.recorder import McapRecorder
 from recorders.schemas import bbs_file, proto_text

@@ -1,5 +1,10 @@
 """A synthetic agent with robot-like rates, for the log tests, benchmarks and golden fixture.
 
+A test agent, not part of the package: tests import it as ``synthetic_agent`` (pytest puts
+``tests/`` on the path), ``fixtures/logs/regenerate.py`` and the benchmarks add ``tests/``
+to ``sys.path``. Every seeded component takes its seed at construction, so agents built
+with different seeds never share streams.
+
 No world: sensors make up seeded readings (every declared field type), behaviors vote with
 seeded values and priorities that exercise every fusion mode (zero-priority fallback,
 weighted, maximum-priority override, idle gaps), one behavior casts a refused vote now and
@@ -16,34 +21,47 @@ from typing import Any, ClassVar
 from bbs_replay import Agent, Ballot, Behavior, Effector, Idle, Reading, Sensor, hz, millis
 from bbs_replay.components import FieldType
 
-
-class _Seeded:
-    seed_base = 0
-
-    def _rng(self, name: str) -> random.Random:
-        return random.Random(f"{_Seeded.seed_base}/{name}")
+#: the module the agent description names for these classes (``"class"`` in ``bbs.run``): where
+#: they lived when ``fixtures/logs/synthetic.mcap`` was recorded, so it regenerates byte for
+#: byte. It is data only; nothing imports a class named by a log.
+RECORDED_MODULE = "recorders.synthetic"
 
 
-class Gps(Sensor, _Seeded):
+def seeded_rng(seed: int, name: str) -> random.Random:
+    """The random stream of component ``name`` in the agent of ``seed``."""
+    return random.Random(f"{seed}/{name}")
+
+
+class Gps(Sensor):
+    __module__ = RECORDED_MODULE
     fields: ClassVar[Mapping[str, FieldType]] = {"x": "double", "y": "double", "fix": "bool"}
 
+    def __init__(self, name: str, period_ns: int, *, seed: int, **kw: Any) -> None:
+        super().__init__(name, period_ns, **kw)
+        self.seed = seed
+
     def setup(self) -> None:
-        self.rng = self._rng(self.name)
+        self.rng = seeded_rng(self.seed, self.name)
 
     def sample(self, t_ns: int) -> Mapping[str, Any]:
         s = t_ns / 1e9
         return {"x": s * 0.8 + self.rng.gauss(0, 0.05), "y": math.sin(s / 7), "fix": True}
 
 
-class Sonar(Sensor, _Seeded):
+class Sonar(Sensor):
+    __module__ = RECORDED_MODULE
     fields: ClassVar[Mapping[str, FieldType]] = {
         "ranges": "repeated double",
         "ids": "repeated int64",
         "labels": "repeated string",
     }
 
+    def __init__(self, name: str, period_ns: int, *, seed: int, **kw: Any) -> None:
+        super().__init__(name, period_ns, **kw)
+        self.seed = seed
+
     def setup(self) -> None:
-        self.rng = self._rng(self.name)
+        self.rng = seeded_rng(self.seed, self.name)
 
     def sample(self, t_ns: int) -> Mapping[str, Any]:
         ranges = [round(self.rng.uniform(0.2, 8.0), 3) for _ in range(4)]
@@ -51,6 +69,7 @@ class Sonar(Sensor, _Seeded):
 
 
 class Status(Sensor):
+    __module__ = RECORDED_MODULE
     fields: ClassVar[Mapping[str, FieldType]] = {"state": "string", "tick": "int64"}
 
     def setup(self) -> None:
@@ -61,15 +80,20 @@ class Status(Sensor):
         return {"state": "ok" if self.n % 10 else "check", "tick": self.n}
 
 
-class Noisy(Behavior, _Seeded):
+class Noisy(Behavior):
     """Votes on both effectors with seeded values; priorities cover 0, (0, p_max) and p_max."""
 
-    def __init__(self, name: str, period_ns: int, priorities: list[float], **kw: Any) -> None:
+    __module__ = RECORDED_MODULE
+
+    def __init__(
+        self, name: str, period_ns: int, priorities: list[float], *, seed: int, **kw: Any
+    ) -> None:
         super().__init__(name, period_ns, **kw)
         self.priorities = priorities
+        self.seed = seed
 
     def setup(self) -> None:
-        self.rng = self._rng(self.name)
+        self.rng = seeded_rng(self.seed, self.name)
 
     def step(self, t_ns: int, readings: Mapping[str, Reading | None]) -> list[Ballot]:
         r = self.rng
@@ -90,6 +114,8 @@ class Noisy(Behavior, _Seeded):
 class Flaky(Behavior):
     """Raises now and then (restarted by the runtime)."""
 
+    __module__ = RECORDED_MODULE
+
     def setup(self) -> None:
         self.n = 0
 
@@ -101,18 +127,19 @@ class Flaky(Behavior):
 
 
 def agent(seed: int = 0, *, policy: str = "weighted", fast: int = 1) -> Agent:
-    """The synthetic agent; ``fast`` multiplies every rate (for big benchmark logs)."""
-    _Seeded.seed_base = seed
+    """The synthetic agent of ``seed``; ``fast`` multiplies every rate (for big benchmark
+    logs)."""
     a = Agent(p_max=100.0, policy=policy)
     a.add(
-        Gps("gps", hz(20 * fast)),
-        Sonar("sonar", hz(10 * fast), phase_ns=millis(3)),
+        Gps("gps", hz(20 * fast), seed=seed),
+        Sonar("sonar", hz(10 * fast), phase_ns=millis(3), seed=seed),
         Status("status", hz(2)),
-        Noisy("cruise", hz(5 * fast), [1.0, 2.0]),
-        Noisy("wander", hz(10 * fast), [0.0], jitter_ns=millis(20) // fast),
+        Noisy("cruise", hz(5 * fast), [1.0, 2.0], seed=seed),
+        Noisy("wander", hz(10 * fast), [0.0], jitter_ns=millis(20) // fast, seed=seed),
         Noisy("avoid", hz(20 * fast), [0.0, 5.0, 50.0, 100.0], sensors=["sonar"],
-              latency_ns=millis(7)),
-        Noisy("track", hz(50 * fast), [0.0, 3.0, 10.0], sensors=["gps"], latency_ns=millis(2)),
+              latency_ns=millis(7), seed=seed),
+        Noisy("track", hz(50 * fast), [0.0, 3.0, 10.0], sensors=["gps"], latency_ns=millis(2),
+              seed=seed),
         Flaky("flaky", hz(4), on_fault="restart", max_restarts=1000),
         Effector("speed", hz(20 * fast), lo=0.0, hi=2.0, idle=Idle.fixed(0.0)),
         Effector("heading", hz(20 * fast), lo=-3.0, hi=3.0),
