@@ -23,6 +23,7 @@ import polars as pl
 from .errors import BBSError, LogError
 from .fusion import Idle
 from .sinks import MemorySink, RunInfo
+from .worlds import DEFAULT_WORLD, get_world
 
 FORMAT_VERSION = "1"
 
@@ -303,8 +304,12 @@ class RunConfig:
 class RunLog:
     """Everything a log holds, in columns.
 
-    ``recovered`` is true when the file's writer died and only its complete chunks were read;
-    ``recovery_note`` then says how much was recovered.
+    ``world`` holds the world's ground-truth tables by name, as its codec
+    (:mod:`bbs_replay.worlds`) builds them; the canal world's are ``boat`` (t_ns, x, y,
+    heading, speed, yaw_rate[, buoys_passed]) and ``movers`` (t_ns, name, x, y, radius),
+    also given as the fields ``boat`` and ``movers`` (either fills the other).
+    ``recovered`` is true when the file's writer died and only its complete chunks were
+    read; ``recovery_note`` then says how much was recovered.
     """
 
     config: RunConfig
@@ -313,12 +318,21 @@ class RunLog:
     events: pl.DataFrame
     readings: dict[str, pl.DataFrame] = field(default_factory=dict)
     geometry: dict[str, Any] | None = None
-    boat: pl.DataFrame | None = None  # t_ns, x, y, heading, speed, yaw_rate[, buoys_passed]
+    boat: pl.DataFrame | None = None
     mission: dict[str, Any] | None = None
     recovered: bool = False
     recovery_note: str = ""
     path: str | None = None
-    movers: pl.DataFrame | None = None  # t_ns, name, x, y, radius: moving obstacles
+    movers: pl.DataFrame | None = None
+    world: dict[str, pl.DataFrame] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name in ("boat", "movers"):
+            table = getattr(self, name)
+            if table is not None:
+                self.world.setdefault(name, table)
+            elif name in self.world:
+                setattr(self, name, self.world[name])
 
     @property
     def start_ns(self) -> int:
@@ -347,9 +361,12 @@ def events_frame(rows: Mapping[str, list[Any]]) -> pl.DataFrame:
     return pl.DataFrame(rows, schema=EVENT_SCHEMA).sort("t_ns", maintain_order=True)
 
 
-def from_memory(sink: MemorySink, geometry: dict[str, Any] | None = None) -> RunLog:
+def from_memory(
+    sink: MemorySink, geometry: dict[str, Any] | None = None, world: str = DEFAULT_WORLD
+) -> RunLog:
     """Columns from an in-memory sink: the same shape the MCAP reader returns.
-    ``geometry`` is the world's static ground truth (``world.geometry()``), if any."""
+    ``geometry`` is the world's static ground truth (``world.geometry()``), if any;
+    ``world`` names the codec that turns the sink's snapshots into tables."""
     if sink.run is None:
         raise LogError("the memory sink saw no run")
     v = sink.votes
@@ -387,20 +404,6 @@ def from_memory(sink: MemorySink, geometry: dict[str, Any] | None = None) -> Run
         name: pl.DataFrame([{"t_ns": r.t_ns, **r.data} for r in rs])
         for name, rs in by_sensor.items()
     }
-    boat_rows = [
-        {
-            "t_ns": t,
-            **{k: snap["boat"][k] for k in ("x", "y", "heading", "speed", "yaw_rate")},
-            **({"buoys_passed": snap["buoys_passed"]} if "buoys_passed" in snap else {}),
-        }
-        for t, snap in sink.worlds
-        if "boat" in snap
-    ]
-    mover_rows = [
-        {"t_ns": t, "name": m["name"], "x": m["x"], "y": m["y"], "radius": m["radius"]}
-        for t, snap in sink.worlds
-        for m in snap.get("movers", ())
-    ]
     summary = sink.summary
     return RunLog(
         config=RunConfig.from_run_info(sink.run),
@@ -409,7 +412,6 @@ def from_memory(sink: MemorySink, geometry: dict[str, Any] | None = None) -> Run
         events=events,
         readings=readings,
         geometry=geometry,
-        boat=pl.DataFrame(boat_rows) if boat_rows else None,
-        movers=pl.DataFrame(mover_rows) if mover_rows else None,
+        world=get_world(world).tables_from_snapshots(sink.worlds),
         mission=dict(summary.mission) if summary is not None and summary.mission else None,
     )

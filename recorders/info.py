@@ -7,7 +7,6 @@ The keys are documented in docs/json-outputs.md (``## bbs info``).
 
 from __future__ import annotations
 
-import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -16,11 +15,13 @@ import numpy as np
 
 from bbs_replay.errors import LogError
 from bbs_replay.runlog import BehaviorSpec, EffectorSpec, RunConfig, SensorSpec
+from bbs_replay.worlds import DEFAULT_WORLD, get_world, world_of
 
-from .mcapscan import Scan, corrupt_as_log_error, iter_batches, iter_log_times, scan
-from .reader import recovery_note
+from .mcapscan import Scan, corrupt_as_log_error, iter_batches, iter_log_times, message_at, scan
+from .reader import config_of, recovery_note, world_geometry
 
-MISSION_KEYS = ("buoys_passed", "buoys_total", "collisions", "docked")
+#: the mission keys ``bbs info`` always shows for a log of the default world (or of none)
+MISSION_KEYS = tuple(get_world(DEFAULT_WORLD).mission_keys)
 
 
 def _rate(n: int, first: int | None, last: int | None) -> float | None:
@@ -95,8 +96,6 @@ def summarize_run(path: str | Path) -> dict[str, Any]:
             info = _summarize(s)
             if info["kind"] != "bbs":
                 return info
-            from .reader import config_of
-
             config = config_of(s)
             info.update(_run_part(s, config, info))
             return info
@@ -108,7 +107,7 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
     by_topic = {t["topic"]: t for t in info["topics"]}
     summary_md = s.metadata.get("bbs.summary")
     summary: dict[str, Any] | None = None
-    mission: dict[str, Any] = {}
+    recorded: dict[str, Any] | None = None
     if summary_md is not None:
         summary = {}
         for k in ("end_ns", "readings", "votes", "outputs", "events"):
@@ -123,18 +122,11 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
             except json.JSONDecodeError:
                 summary[k] = {}
         try:
-            mission = dict(json.loads(summary_md.get("mission", "{}")) or {})
+            recorded = dict(json.loads(summary_md.get("mission", "{}")) or {})
         except (json.JSONDecodeError, TypeError, ValueError):
-            mission = {}
-    elif "/world/state" in by_topic:
-        mission = _last_buoys_passed(s)
-    if mission.get("buoys_total") is None and "bbs.world" in s.metadata:
-        # a recovered log: the buoys are still in the static geometry
-        with contextlib.suppress(KeyError, TypeError, ValueError):
-            geometry = json.loads(s.metadata["bbs.world"]["geometry"])
-            mission["buoys_total"] = len(geometry["buoys"])
-    mission_out = {k: mission.get(k) for k in MISSION_KEYS}
-    mission_out.update({k: v for k, v in mission.items() if k not in mission_out})
+            recorded = {}
+    world = world_of(by_topic)
+    mission_out = world.mission(recorded, lambda topic: _last_message(s, topic), world_geometry(s))
     span = info["duration_s"]
     components = []
     for c in config.specs:
@@ -189,34 +181,28 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
     }
 
 
-def _last_buoys_passed(s: Scan) -> dict[str, Any]:
-    """Without a bbs.summary (recovered log): buoys passed so far, from the last world state."""
-    cid = next((c for c, ch in s.channels.items() if ch.topic == "/world/state"), None)
+def _last_message(s: Scan, topic: str) -> Any:
+    """The decoded message of ``topic`` with the latest log time (None if there is none)."""
+    cid = next((c for c, ch in s.channels.items() if ch.topic == topic), None)
     if cid is None:
-        return {}
+        return None
     from mcap_protobuf.decoder import DecoderFactory
 
     ch = s.channels[cid]
     dec = DecoderFactory().decoder_for(ch.message_encoding, s.schemas.get(ch.schema_id))
     if dec is None:
-        return {}
+        return None
     best: tuple[int, bytes] | None = None
     for b in iter_batches(s, {cid}):
         offs = b.offsets.get(cid)
         if offs is None or offs.size == 0:
             continue
         i = int(np.argmax(b.log_times[cid]))
-        off = int(offs[i])
-        (ln,) = np.frombuffer(b.raw, dtype="<u8", count=1, offset=off + 1)
+        _t, data = message_at(b.raw, int(offs[i]))
         t = int(b.log_times[cid][i])
         if best is None or t >= best[0]:
-            best = (t, b.raw[off + 31 : off + 9 + int(ln)])
-    if best is None:
-        return {}
-    try:
-        return {"buoys_passed": int(dec(best[1]).buoys_passed)}
-    except Exception:
-        return {}
+            best = (t, data)
+    return None if best is None else dec(best[1])
 
 
 __all__ = ["MISSION_KEYS", "LogError", "summarize", "summarize_run"]

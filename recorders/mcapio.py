@@ -39,8 +39,39 @@ from mcap.records import (
 )
 
 MAGIC = b"\x89MCAP0\r\n"
-MESSAGE_HEADER = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, log, publish
+
+# -- record layouts: every offset into a record is named here, once --------------------------
+RECORD_HEADER = struct.Struct("<BQ")  # opcode, length of the body that follows
+RECORD_HEADER_SIZE = RECORD_HEADER.size  # 9
+#: a Message record's header: opcode, length, channel id, sequence, log time, publish time
+MESSAGE_HEADER_FORMAT = "BQHIQQ"
+MESSAGE_HEADER = struct.Struct("<" + MESSAGE_HEADER_FORMAT)
 MESSAGE_HEADER_SIZE = MESSAGE_HEADER.size  # 31
+
+
+def _at(fmt: str, k: int) -> int:
+    return struct.calcsize("<" + fmt[:k])
+
+
+# byte offsets in a Message record, from its opcode
+MESSAGE_LENGTH_AT = _at(MESSAGE_HEADER_FORMAT, 1)  # 1
+MESSAGE_CHANNEL_AT = _at(MESSAGE_HEADER_FORMAT, 2)  # 9
+MESSAGE_LOG_TIME_AT = _at(MESSAGE_HEADER_FORMAT, 4)  # 15
+MESSAGE_PUBLISH_TIME_AT = _at(MESSAGE_HEADER_FORMAT, 5)  # 23
+MESSAGE_DATA_AT = MESSAGE_HEADER_SIZE  # 31
+#: a Message body's length before its data (channel id to publish time): 22
+MESSAGE_FIXED_BODY = MESSAGE_DATA_AT - RECORD_HEADER_SIZE
+#: channel id, sequence and log time, read at MESSAGE_CHANNEL_AT
+MESSAGE_KEYS = struct.Struct("<" + MESSAGE_HEADER_FORMAT[2:5])
+#: a MessageIndex body: channel id, byte length of the entries, then (log time, offset) pairs
+MESSAGE_INDEX_HEAD = struct.Struct("<HI")
+MESSAGE_INDEX_ENTRIES_AT = RECORD_HEADER_SIZE + MESSAGE_INDEX_HEAD.size  # 15
+#: a Chunk body's fixed head: start time, end time, uncompressed size, uncompressed CRC; then
+#: the compression (u32 length + text) and the records (u64 length + bytes)
+CHUNK_HEAD = struct.Struct("<QQQI")
+#: a Footer body: summary start, summary offset start, summary CRC
+FOOTER_BODY = struct.Struct("<QQI")
+FOOTER_SIZE = RECORD_HEADER_SIZE + FOOTER_BODY.size  # 29
 COMPRESSIONS = ("zstd", "lz4", "none")
 
 
@@ -173,7 +204,7 @@ class ChunkedWriter:
 
     def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
         header = MESSAGE_HEADER.pack(
-            Opcode.MESSAGE, 22 + len(data), channel_id, 0, log_time, publish_time
+            Opcode.MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, publish_time
         )
         self.add_record(channel_id, log_time, header + data)
 
@@ -202,8 +233,8 @@ class ChunkedWriter:
         pos = index_start
         for channel_id, flat in self._index.items():
             n = len(flat) // 2
-            body = struct.pack(f"<HI{2 * n}Q", channel_id, 16 * n, *flat)
-            rec = struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body
+            body = MESSAGE_INDEX_HEAD.pack(channel_id, 16 * n) + struct.pack(f"<{2 * n}Q", *flat)
+            rec = RECORD_HEADER.pack(Opcode.MESSAGE_INDEX, len(body)) + body
             offsets[channel_id] = pos
             pos += len(rec)
             parts.append(rec)
@@ -280,7 +311,9 @@ class ChunkedWriter:
         summary = _end(rb)
         crc = zlib.crc32(summary)
         crc = zlib.crc32(
-            struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start), crc
+            RECORD_HEADER.pack(Opcode.FOOTER, FOOTER_BODY.size)
+            + struct.pack("<QQ", summary_start, summary_offset_start),
+            crc,
         )
         self._write(summary)
         self._emit(

@@ -27,8 +27,23 @@ from mcap.records import Channel, ChunkIndex, Metadata, MetadataIndex, Schema, S
 
 from bbs_replay.errors import LogError
 
-MAGIC = b"\x89MCAP0\r\n"
-_HDR = struct.Struct("<BQ")
+from .mcapio import (
+    CHUNK_HEAD,
+    FOOTER_BODY,
+    FOOTER_SIZE,
+    MAGIC,
+    MESSAGE_CHANNEL_AT,
+    MESSAGE_DATA_AT,
+    MESSAGE_INDEX_ENTRIES_AT,
+    MESSAGE_INDEX_HEAD,
+    MESSAGE_KEYS,
+    MESSAGE_LENGTH_AT,
+    MESSAGE_LOG_TIME_AT,
+    RECORD_HEADER,
+    RECORD_HEADER_SIZE,
+)
+
+_HDR = RECORD_HEADER
 _PAD = 16  # zero bytes after each batch buffer so 8-byte reads never run off its end
 
 
@@ -139,13 +154,13 @@ def _schema_or_channel(s: Scan, opcode: int, body: memoryview) -> bool:
 def _read_summary(s: Scan) -> bool:
     """Use the footer and summary section; False if the file has none (or a broken one)."""
     d = s.data
-    if s.size < 8 + 9 + 20 + 8 or d[s.size - 8 : s.size] != MAGIC:
+    if s.size < 2 * len(MAGIC) + FOOTER_SIZE or d[s.size - len(MAGIC) : s.size] != MAGIC:
         return False
-    fpos = s.size - 8 - 29
+    fpos = s.size - len(MAGIC) - FOOTER_SIZE
     opcode, length = _HDR.unpack_from(d, fpos)
-    if opcode != Opcode.FOOTER or length != 20:
+    if opcode != Opcode.FOOTER or length != FOOTER_BODY.size:
         return False
-    summary_start, _offsets_start, _crc = struct.unpack_from("<QQI", d, fpos + 9)
+    summary_start, _offsets_start, _crc = FOOTER_BODY.unpack_from(d, fpos + RECORD_HEADER_SIZE)
     if summary_start == 0 or summary_start >= fpos:
         return False
     pos = summary_start
@@ -153,7 +168,7 @@ def _read_summary(s: Scan) -> bool:
     meta_indexes: list[MetadataIndex] = []
     while pos < fpos:
         opcode, length = _HDR.unpack_from(d, pos)
-        body = memoryview(d)[pos + 9 : pos + 9 + length]
+        body = memoryview(d)[pos + RECORD_HEADER_SIZE : pos + RECORD_HEADER_SIZE + length]
         if _schema_or_channel(s, opcode, body):
             pass
         elif opcode == Opcode.CHUNK_INDEX:
@@ -163,13 +178,14 @@ def _read_summary(s: Scan) -> bool:
         elif opcode == Opcode.STATISTICS:
             s.statistics = _parse(Statistics, body)
         body.release()
-        pos += 9 + length
+        pos += RECORD_HEADER_SIZE + length
     if not chunk_indexes and (s.statistics is None or s.statistics.message_count > 0):
         return False  # unchunked, or no chunk index: walk the data section
     for mi in meta_indexes:
         opcode, length = _HDR.unpack_from(d, mi.offset)
         if opcode == Opcode.METADATA:
-            md = _parse(Metadata, memoryview(d)[mi.offset + 9 : mi.offset + 9 + length])
+            at = mi.offset + RECORD_HEADER_SIZE
+            md = _parse(Metadata, memoryview(d)[at : at + length])
             s.metadata[md.name] = dict(md.metadata)
     for ci in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
         s.chunks.append(_chunk_ref(s, ci.chunk_start_offset, ci.message_index_offsets or None))
@@ -183,14 +199,13 @@ def _chunk_ref(s: Scan, offset: int, index: dict[int, int] | None) -> ChunkRef:
     opcode, length = _HDR.unpack_from(d, offset)
     if opcode != Opcode.CHUNK:
         raise LogError(f"{s.path}: corrupt MCAP: no chunk record at byte {offset}")
-    p = offset + 9 + 8 + 8
-    (usize,) = struct.unpack_from("<Q", d, p)
-    p += 8 + 4
+    _start, _end, usize, _crc = CHUNK_HEAD.unpack_from(d, offset + RECORD_HEADER_SIZE)
+    p = offset + RECORD_HEADER_SIZE + CHUNK_HEAD.size
     (clen,) = struct.unpack_from("<I", d, p)
     compression = bytes(d[p + 4 : p + 4 + clen]).decode()
     p += 4 + clen
     (rlen,) = struct.unpack_from("<Q", d, p)
-    return ChunkRef(offset, 9 + length, compression, usize, p + 8, rlen, index)
+    return ChunkRef(offset, RECORD_HEADER_SIZE + length, compression, usize, p + 8, rlen, index)
 
 
 def _walk(s: Scan) -> None:
@@ -200,21 +215,21 @@ def _walk(s: Scan) -> None:
     s.walked = True
     last: ChunkRef | None = None
     while True:
-        if pos + 9 > size:
+        if pos + RECORD_HEADER_SIZE > size:
             if pos < size:
                 s.whole, s.cut_at, s.cut_in = False, pos, "record header"
             else:
                 s.whole, s.cut_at, s.cut_in = False, pos, ""
             break
         opcode, length = _HDR.unpack_from(d, pos)
-        end = pos + 9 + length
+        end = pos + RECORD_HEADER_SIZE + length
         if opcode > 0x0F or opcode == 0:
             s.whole, s.cut_at, s.cut_in = False, pos, "unreadable record"
             break
         if end > size:
             s.whole, s.cut_at, s.cut_in = False, pos, Opcode(opcode).name.lower().replace("_", " ")
             break
-        body = memoryview(d)[pos + 9 : end]
+        body = memoryview(d)[pos + RECORD_HEADER_SIZE : end]
         if _schema_or_channel(s, opcode, body):
             pass
         elif opcode == Opcode.METADATA:
@@ -224,7 +239,7 @@ def _walk(s: Scan) -> None:
             last = _chunk_ref(s, pos, None)
             s.chunks.append(last)
         elif opcode == Opcode.MESSAGE:
-            s.loose.append((pos, 9 + length))
+            s.loose.append((pos, RECORD_HEADER_SIZE + length))
         elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
             body.release()
             break
@@ -257,10 +272,10 @@ def _walk_records(buf: bytes) -> Iterator[tuple[int, int, int]]:
     """(opcode, offset, total length) of each record in a chunk's records."""
     pos, n = 0, len(buf)
     unpack = _HDR.unpack_from
-    while pos + 9 <= n:
+    while pos + RECORD_HEADER_SIZE <= n:
         opcode, length = unpack(buf, pos)
-        yield opcode, pos, 9 + length
-        pos += 9 + length
+        yield opcode, pos, RECORD_HEADER_SIZE + length
+        pos += RECORD_HEADER_SIZE + length
 
 
 def _walk_chunks_for_channels(s: Scan) -> None:
@@ -269,10 +284,10 @@ def _walk_chunks_for_channels(s: Scan) -> None:
         buf = decompress(s, c)
         for opcode, off, ln in _walk_records(buf):
             if opcode == Opcode.SCHEMA:
-                sc = _parse(Schema, buf[off + 9 : off + ln])
+                sc = _parse(Schema, buf[off + RECORD_HEADER_SIZE : off + ln])
                 s.schemas.setdefault(sc.id, sc)
             elif opcode == Opcode.CHANNEL:
-                ch = _parse(Channel, buf[off + 9 : off + ln])
+                ch = _parse(Channel, buf[off + RECORD_HEADER_SIZE : off + ln])
                 s.channels.setdefault(ch.id, ch)
 
 
@@ -291,8 +306,9 @@ def _index_entries(s: Scan, offset: int) -> tuple[int, np.ndarray]:
     opcode, _length = _HDR.unpack_from(d, offset)
     if opcode != Opcode.MESSAGE_INDEX:
         raise LogError(f"{s.path}: corrupt MCAP: no message index at byte {offset}")
-    channel_id, nbytes = struct.unpack_from("<HI", d, offset + 9)
-    entries = np.frombuffer(d, dtype="<u8", count=nbytes // 8, offset=offset + 15)
+    channel_id, nbytes = MESSAGE_INDEX_HEAD.unpack_from(d, offset + RECORD_HEADER_SIZE)
+    at = offset + MESSAGE_INDEX_ENTRIES_AT
+    entries = np.frombuffer(d, dtype="<u8", count=nbytes // 8, offset=at)
     return channel_id, entries.reshape(-1, 2)
 
 
@@ -351,7 +367,7 @@ def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
             tfound: dict[int, list[int]] = {}
             for opcode, off, _ln in _walk_records(buf):
                 if opcode == Opcode.MESSAGE:
-                    cid, _seq, t = struct.unpack_from("<HIQ", buf, off + 9)
+                    cid, _seq, t = MESSAGE_KEYS.unpack_from(buf, off + MESSAGE_CHANNEL_AT)
                     if channels is None or cid in channels:
                         found.setdefault(cid, []).append(off + base)
                         tfound.setdefault(cid, []).append(t)
@@ -370,7 +386,7 @@ def _loose_batch(s: Scan, channels: set[int] | None) -> Batch:
     base = 0
     for off, ln in s.loose:
         rec = bytes(s.data[off : off + ln])
-        cid, _seq, t = struct.unpack_from("<HIQ", rec, 9)
+        cid, _seq, t = MESSAGE_KEYS.unpack_from(rec, MESSAGE_CHANNEL_AT)
         if channels is None or cid in channels:
             offs.setdefault(cid, []).append(np.asarray([base], dtype=np.int64))
             times.setdefault(cid, []).append(np.asarray([t], dtype=np.uint64))
@@ -386,6 +402,13 @@ def _finish_batch(
     offsets = {cid: np.concatenate(v) for cid, v in offs.items()}
     log_times = {cid: np.concatenate(times[cid]).astype(np.uint64) for cid in offs}
     return Batch(np.frombuffer(raw, dtype=np.uint8), offsets, log_times, raw)
+
+
+def message_at(raw: bytes, off: int) -> tuple[int, bytes]:
+    """``(log time, data)`` of the Message record at ``raw[off:]``."""
+    (length,) = struct.unpack_from("<Q", raw, off + MESSAGE_LENGTH_AT)
+    (t,) = struct.unpack_from("<Q", raw, off + MESSAGE_LOG_TIME_AT)
+    return int(t), raw[off + MESSAGE_DATA_AT : off + RECORD_HEADER_SIZE + length]
 
 
 def file_size(path: str | Path) -> int:

@@ -26,6 +26,7 @@ import numpy as np
 import polars as pl
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.descriptor_pool import DescriptorPool
+from mcap.opcode import Opcode
 from mcap_protobuf.decoder import DecoderFactory
 
 from bbs_replay.errors import LogError
@@ -37,21 +38,31 @@ from bbs_replay.runlog import (
     RunConfig,
     RunLog,
 )
+from bbs_replay.worlds import WorldCodec, world_of
 
 from . import wire
-from .mcapscan import Batch, Scan, corrupt_as_log_error, scan
+from .mcapio import (
+    MESSAGE_CHANNEL_AT,
+    MESSAGE_DATA_AT,
+    MESSAGE_FIXED_BODY,
+    MESSAGE_LENGTH_AT,
+    MESSAGE_LOG_TIME_AT,
+    MESSAGE_PUBLISH_TIME_AT,
+    RECORD_HEADER_SIZE,
+)
+from .mcapscan import Batch, Scan, corrupt_as_log_error, iter_batches, message_at, scan
+from .schemas import MODE_VALUES, OUTPUT_MESSAGE, VOTE_MESSAGE
 
 VOTE_PREFIX = "/bbs/votes/"
 OUTPUT_PREFIX = "/bbs/effectors/"
 SENSOR_PREFIX = "/bbs/sensors/"
 EVENTS_TOPIC = "/bbs/events"
-WORLD_STATE_TOPIC = "/world/state"
 
-_VOTE_FIELDS = ["value", "priority", "lifetime_ns", "seq", "behavior", "effector", "cast_ns",
-                "arrival_ns"]  # fmt: skip
-_OUTPUT_FIELDS = ["value", "mode", "n_live", "winner", "clamped", "effector", "t_ns"]
-MODE_NAMES = {0: "MODE_UNSPECIFIED", 1: "FUSED", 2: "OVERRIDE", 3: "FALLBACK", 4: "IDLE"}
-_BOAT_FIELDS = ("x", "y", "heading", "speed", "yaw_rate")
+_VOTE_FIELDS = VOTE_MESSAGE.names
+_OUTPUT_FIELDS = OUTPUT_MESSAGE.names
+#: the mode enum's names by number (``bbs.v1.EffectorOutput.Mode``, from ``records.Mode``)
+MODE_NAMES = {num: name for name, num in MODE_VALUES}
+_MODE_COUNT = max(MODE_NAMES) + 1
 
 
 def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = None) -> RunLog:
@@ -100,6 +111,16 @@ def config_of(s: Scan) -> RunConfig:
     return RunConfig.from_metadata(md, source=s.path)
 
 
+def world_geometry(s: Scan) -> Any:
+    """The static world geometry of the ``bbs.world`` metadata (None if absent or not JSON)."""
+    if "bbs.world" not in s.metadata:
+        return None
+    try:
+        return json.loads(s.metadata["bbs.world"].get("geometry", "null"))
+    except json.JSONDecodeError:
+        return None
+
+
 def recovery_note(s: Scan, messages: int) -> str:
     where = (
         f"the file ends mid-{s.cut_in} at byte {s.cut_at}"
@@ -121,10 +142,10 @@ class _Hdr:
 
     def log(self, rows: np.ndarray) -> np.ndarray:
         """The records' log times, for ``rows``."""
-        return np.asarray(self.views.u64[self.off[rows] + 15].view(np.int64))
+        return np.asarray(self.views.u64[self.off[rows] + MESSAGE_LOG_TIME_AT].view(np.int64))
 
     def pub(self, rows: np.ndarray) -> np.ndarray:
-        return np.asarray(self.views.u64[self.off[rows] + 23].view(np.int64))
+        return np.asarray(self.views.u64[self.off[rows] + MESSAGE_PUBLISH_TIME_AT].view(np.int64))
 
 
 class _Loader:
@@ -136,6 +157,8 @@ class _Loader:
         self.vote_ch: dict[int, tuple[str, str]] = {}
         self.out_ch: dict[int, str] = {}
         self.other_ch: dict[int, str] = {}
+        self.world: WorldCodec = world_of(ch.topic for ch in s.channels.values())
+        world_topics = set(self.world.read_topics)
         for cid, ch in s.channels.items():
             t = ch.topic
             if t.startswith(VOTE_PREFIX) and t.count("/") == 4:
@@ -143,7 +166,7 @@ class _Loader:
                 self.vote_ch[cid] = (eff, beh)
             elif t.startswith(OUTPUT_PREFIX) and t.count("/") == 3:
                 self.out_ch[cid] = t[len(OUTPUT_PREFIX) :]
-            elif t.startswith(SENSOR_PREFIX) or t in (EVENTS_TOPIC, WORLD_STATE_TOPIC):
+            elif t.startswith(SENSOR_PREFIX) or t == EVENTS_TOPIC or t in world_topics:
                 self.other_ch[cid] = t
         behaviors = {b for _, b in self.vote_ch.values()} | set(config.behavior_names())
         self.winner_names = sorted(behaviors)
@@ -152,9 +175,16 @@ class _Loader:
         self.others: dict[int, list[tuple[int, bytes]]] = {c: [] for c in self.other_ch}
         self.messages = 0
         self.generic_rows = 0
+        # each name is coded once: votes and outputs share the effector and behavior tables
+        # (a winner is a behavior); a mode's code is its enum number
+        effectors, behaviors_ = _Names(), _Names()
+        modes = _Names()
+        for k in range(_MODE_COUNT):
+            modes.code(MODE_NAMES.get(k, f"MODE_{k}"))
         self.names = {
-            k: _Names() for k in ("effector", "behavior", "out_effector", "winner", "mode")
-        }
+            "effector": effectors, "behavior": behaviors_, "out_effector": effectors,
+            "winner": behaviors_, "mode": modes,
+        }  # fmt: skip
 
     # -- schemas and decoders
     def decoder(self, cid: int) -> Callable[[bytes], Any]:
@@ -206,8 +236,6 @@ class _Loader:
         s = self.s
         wanted = set(self.vote_ch) | set(self.out_ch) | set(self.other_ch)
         count_all = not s.whole
-        from .mcapscan import iter_batches
-
         for batch in iter_batches(s, None if count_all else wanted):
             if count_all:
                 self.messages += sum(len(o) for o in batch.offsets.values())
@@ -219,9 +247,7 @@ class _Loader:
                     continue
                 raw = batch.raw
                 for off in offs.tolist():
-                    (ln,) = np.frombuffer(raw, dtype="<u8", count=1, offset=off + 1)
-                    t = int(np.frombuffer(raw, dtype="<u8", count=1, offset=off + 15)[0])
-                    self.others[cid].append((t, raw[off + 31 : off + 9 + int(ln)]))
+                    self.others[cid].append(message_at(raw, off))
         return self._result()
 
     def _headers(self, batch: Batch, chans: Mapping[int, Any]) -> _Hdr | None:
@@ -239,21 +265,22 @@ class _Loader:
         off, cid = off[order], cid[order]
         v = wire.Views.of(batch.buf)
         n = len(batch.raw) - 16
-        w0 = v.u64[np.minimum(off, v.n - 8)]  # opcode, then 7 bytes of the record length
-        w1 = v.u64[np.minimum(off + 8, v.n - 8)]  # last length byte, channel id, ...
-        opcode = w0 & np.uint64(0xFF)
-        length = (w0 >> np.uint64(8)).astype(np.int64)
-        chan = ((w1 >> np.uint64(8)) & np.uint64(0xFFFF)).astype(np.int64)
-        end = off + 9 + length
+        opcode = v.u8[np.minimum(off, v.n - 1)]
+        length = v.u64[np.minimum(off + MESSAGE_LENGTH_AT, v.n - 8)]
+        chan = (v.u32[np.minimum(off + MESSAGE_CHANNEL_AT, v.n - 4)] & np.uint32(0xFFFF)).astype(
+            np.int64
+        )
         if (
-            (opcode != 5).any()
-            or ((w1 & np.uint64(0xFF)) != 0).any()
+            (opcode != Opcode.MESSAGE).any()
+            or (length >= np.uint64(1 << 56)).any()
             or (chan != cid).any()
-            or (end > n).any()
-            or (length < 22).any()
         ):
             raise LogError(f"{self.s.path}: corrupt MCAP: a message index points at no message")
-        return _Hdr(off=off, cid=cid, start=off + 31, end=end, views=v)
+        length = length.astype(np.int64)
+        end = off + RECORD_HEADER_SIZE + length
+        if (end > n).any() or (length < MESSAGE_FIXED_BODY).any():
+            raise LogError(f"{self.s.path}: corrupt MCAP: a message index points at no message")
+        return _Hdr(off=off, cid=cid, start=off + MESSAGE_DATA_AT, end=end, views=v)
 
     def _decode(
         self, batch: Batch, h: _Hdr, names: list[str]
@@ -458,12 +485,11 @@ class _Loader:
             if msg.effector:
                 eff_names[i] = en.code(msg.effector)
             winner[i] = wn.code(msg.winner or None)
-        mn = self.names["mode"]
-        lut = np.array([mn.code(MODE_NAMES.get(k, f"MODE_{k}")) for k in range(5)])
-        if (mode < 0).any() or (mode > 4).any():
+        if (mode < 0).any() or (mode >= _MODE_COUNT).any():  # numbers this version does not know
+            mn = self.names["mode"]
             modes = np.array([mn.code(MODE_NAMES.get(k, f"MODE_{k}")) for k in mode.tolist()])
         else:
-            modes = lut[mode]
+            modes = mode  # the codes of the known modes are their numbers
         self.outputs.append({
             "effector": eff_names, "t_ns": t, "value": value, "mode": modes,
             "n_live": n_live, "winner": winner, "clamped": clamped,
@@ -487,8 +513,8 @@ class _Loader:
             outputs = outputs.sort("t_ns", maintain_order=True)
         events_rows: dict[str, list[Any]] = {k: [] for k in EVENT_SCHEMA}
         readings: dict[str, pl.DataFrame] = {}
-        boat_rows: list[dict[str, Any]] = []
-        mover_rows: list[dict[str, Any]] = []
+        world_messages: dict[str, list[tuple[int, Any]]] = {}
+        world_topics = set(self.world.read_topics)
         sensor_fields = {name: dict(c.fields) for name, c in self.config.sensors.items()}
         for cid, topic in self.other_ch.items():
             rows = self.others[cid]
@@ -502,19 +528,8 @@ class _Loader:
                     events_rows["kind"].append(m.kind)
                     events_rows["component"].append(m.component)
                     events_rows["detail"].append(m.detail)
-            elif topic == WORLD_STATE_TOPIC:
-                for t, data in rows:
-                    m = dec(data)
-                    tt = m.t_ns or t
-                    boat_rows.append(
-                        {"t_ns": tt, **{k: getattr(m, k) for k in _BOAT_FIELDS},
-                         "buoys_passed": m.buoys_passed}
-                    )  # fmt: skip
-                    for mv in getattr(m, "movers", ()):
-                        mover_rows.append(
-                            {"t_ns": tt, "name": mv.name, "x": mv.x, "y": mv.y,
-                             "radius": mv.radius}
-                        )  # fmt: skip
+            elif topic in world_topics:
+                world_messages.setdefault(topic, []).extend((t, dec(d)) for t, d in rows)
             else:
                 name = topic[len(SENSOR_PREFIX) :]
                 readings[name] = _readings_frame(rows, dec, sensor_fields.get(name))
@@ -526,26 +541,7 @@ class _Loader:
                 mission = json.loads(summary["mission"]) or None
             except json.JSONDecodeError:
                 mission = None
-        geometry = None
-        if "bbs.world" in s.metadata:
-            try:
-                geometry = json.loads(s.metadata["bbs.world"].get("geometry", "null"))
-            except json.JSONDecodeError:
-                geometry = None
-        boat = None
-        if boat_rows:
-            boat = pl.DataFrame(
-                boat_rows,
-                schema={"t_ns": pl.Int64, **dict.fromkeys(_BOAT_FIELDS, pl.Float64),
-                        "buoys_passed": pl.Int64},
-            )  # fmt: skip
-        movers = None
-        if mover_rows:
-            movers = pl.DataFrame(
-                mover_rows,
-                schema={"t_ns": pl.Int64, "name": pl.Utf8, "x": pl.Float64, "y": pl.Float64,
-                        "radius": pl.Float64},
-            )  # fmt: skip
+        geometry = world_geometry(s)
         recovered = not s.whole
         return RunLog(
             config=self.config,
@@ -554,8 +550,7 @@ class _Loader:
             events=events,
             readings=readings,
             geometry=geometry,
-            boat=boat,
-            movers=movers,
+            world=self.world.tables_from_messages(world_messages),
             mission=mission,
             recovered=recovered,
             recovery_note=recovery_note(s, self.messages) if recovered else "",

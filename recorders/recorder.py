@@ -6,8 +6,9 @@ Topics (all protobuf, schemas embedded as ``FileDescriptorSet``):
 - ``/bbs/effectors/<effector>``: ``bbs.v1.EffectorOutput``, log_time = tick
 - ``/bbs/sensors/<sensor>``: ``bbs.v1.sensors.<Name>`` (the sensor's declared fields)
 - ``/bbs/events``: ``bbs.v1.Event``
-- ``/world/state`` (``bbs.v1.WorldState``), ``/world/boat`` (``foxglove.PoseInFrame``),
-  ``/world/scene`` (``foxglove.SceneUpdate``): simulation ground truth, when there is a world
+- ``/world/...``: the world's ground truth, when there is a world, as its codec
+  (``bbs_replay.worlds``) encodes it; the canal's are ``/world/state``, ``/world/boat`` and
+  ``/world/scene``
 
 Metadata records: ``bbs.run`` (the run configuration, written first), ``bbs.world`` (the
 static world geometry as JSON, when given) and ``bbs.summary`` (counts, ``interrupted`` and
@@ -16,87 +17,56 @@ the mission metrics, written at the end). See ``docs/log-format.md``.
 
 from __future__ import annotations
 
-import math
 import struct
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from mcap.opcode import Opcode
+
 from bbs_replay.errors import ConfigError, LogError
+from bbs_replay.layout import string_field
 from bbs_replay.records import EffectorOutput, Event, Reading
 from bbs_replay.runlog import RunConfig, strict_json
 from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
 from bbs_replay.vote import Vote
+from bbs_replay.worlds import DEFAULT_WORLD, WorldCodec, WorldEncoder, get_world
 
-from .mcapio import ChunkedWriter
-from .schemas import (
-    EFFECTOR_OUTPUT,
-    EVENT,
-    POSE_IN_FRAME,
-    SCENE_UPDATE,
-    VOTE,
-    WORLD_STATE,
-    SchemaSet,
-)
+from .mcapio import MESSAGE_HEADER_FORMAT, RECORD_HEADER_SIZE, ChunkedWriter
+from .schemas import EFFECTOR_OUTPUT, EVENT, OUTPUT_MESSAGE, VOTE, VOTE_MESSAGE, SchemaSet
 
 PROFILE = "bbs"
-WORLD_FRAME = "world"
+
+# The vote and output records are packed with one struct.pack each: the MCAP message header,
+# then every field, keys and fixed layouts derived from the schemas' declarations. The
+# channel's constant strings (names) are packed as one "s" field.
+_MSG = Opcode.MESSAGE
+_VOTE_HEAD = VOTE_MESSAGE.fixed("value", "priority", "lifetime_ns", "seq")
+_VOTE_TAIL = VOTE_MESSAGE.fixed("cast_ns", "arrival_ns")
+_K_VALUE, _K_PRIORITY, _K_LIFETIME, _K_SEQ = _VOTE_HEAD.keys
+_K_CAST, _K_ARRIVAL = _VOTE_TAIL.keys
+_K_BEHAVIOR = VOTE_MESSAGE.key("behavior")
+_K_EFFECTOR = VOTE_MESSAGE.key("effector")
+_OUT_HEAD = OUTPUT_MESSAGE.fixed("value", "mode", "n_live")
+_OUT_CLAMPED = OUTPUT_MESSAGE.fixed("clamped")
+_OUT_T = OUTPUT_MESSAGE.fixed("t_ns")
+_O_VALUE, _O_MODE, _O_NLIVE = _OUT_HEAD.keys
+(_O_CLAMPED,) = _OUT_CLAMPED.keys
+(_O_T,) = _OUT_T.keys
+_O_WINNER = OUTPUT_MESSAGE.key("winner")
+_O_EFFECTOR = OUTPUT_MESSAGE.key("effector")
 
 
-_SMALL = [bytes([i]) for i in range(128)]
+def _vote_struct(names: bytes) -> struct.Struct:
+    return struct.Struct(f"<{MESSAGE_HEADER_FORMAT}{_VOTE_HEAD.fmt}{len(names)}s{_VOTE_TAIL.fmt}")
 
 
-def _varint(n: int) -> bytes:
-    if n < 128:
-        return _SMALL[n]
-    out = bytearray()
-    while True:
-        b = n & 0x7F
-        n >>= 7
-        if n:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
-
-
-def _string_field(tag: int, s: str) -> bytes:
-    raw = s.encode()
-    return bytes([tag]) + _varint(len(raw)) + raw
-
-
-def _len_field(tag: int, body: bytes) -> bytes:
-    return bytes([tag]) + _varint(len(body)) + body
-
-
-_U64 = (1 << 64) - 1
-_WS_HEAD = struct.Struct("<BqBdBdBdBdBd")  # WorldState fields 1-6
-_MOVER = struct.Struct("<BdBdBd")  # Mover x, y, radius
-_POINT = struct.Struct("<BdBdBd")  # foxglove.Vector3
-_QUAT = struct.Struct("<BdBdBdBd")  # foxglove.Quaternion
-_COLOR = struct.Struct("<BdBdBdBd")  # foxglove.Color
-_WORLD_ID = _string_field(0x12, "world")  # frame_id = 2
-_POSE_POS = bytes([0x0A, _POINT.size])  # Pose.position = 1
-_POSE_ORI = bytes([0x12, _QUAT.size])  # Pose.orientation = 2
-_MOVER_COLOR = _len_field(0x2A, _COLOR.pack(0x09, 0.8, 0x11, 0.3, 0x19, 0.6, 0x21, 1.0))
-
-
-def _stamp_bytes(t_ns: int) -> bytes:
-    """google.protobuf.Timestamp (seconds = 1, nanos = 2)."""
-    sec, nsec = divmod(t_ns, 1_000_000_000)
-    return b"\x08" + _varint(sec & _U64) + b"\x10" + _varint(nsec)
-
-
-def _cylinder(x: float, y: float, r: float) -> bytes:
-    """foxglove.CylinderPrimitive: a 1 m high disc of radius ``r`` standing at (x, y)."""
-    pose = _len_field(
-        0x0A,
-        _POSE_POS + _POINT.pack(0x09, x, 0x11, y, 0x19, 0.5)
-        + _POSE_ORI + _QUAT.pack(0x09, 0.0, 0x11, 0.0, 0x19, 0.0, 0x21, 1.0),
-    )  # fmt: skip
-    size = _len_field(0x12, _POINT.pack(0x09, 2 * r, 0x11, 2 * r, 0x19, 1.0))
-    return pose + size + struct.pack("<BdBd", 0x19, 1.0, 0x21, 1.0) + _MOVER_COLOR
+def _output_struct(winner: bytes, eff: bytes) -> struct.Struct:
+    return struct.Struct(
+        f"<{MESSAGE_HEADER_FORMAT}{_OUT_HEAD.fmt}{len(winner)}s{_OUT_CLAMPED.fmt}"
+        f"{len(eff)}s{_OUT_T.fmt}"
+    )
 
 
 class McapRecorder(BaseSink):
@@ -105,7 +75,9 @@ class McapRecorder(BaseSink):
     ``compression`` is ``"zstd"`` (default), ``"lz4"`` or ``"none"``; a chunk closes at
     ``chunk_size`` bytes or after ``flush_interval_s`` of wall time, whichever comes first.
     ``geometry`` is the world's static description (``world.geometry()``), recorded in the
-    ``bbs.world`` metadata and as a ``/world/scene`` update. The file is opened at
+    ``bbs.world`` metadata and, through the world's codec, as its static scene. ``world``
+    names the codec (``bbs_replay.worlds``) that encodes the world's snapshots, or is one.
+    The file is opened at
     ``start`` and finished at ``finish``, which the runtime always calls, also after an
     error or Ctrl-C; as a context manager the recorder also finishes the file on exit.
     """
@@ -118,6 +90,7 @@ class McapRecorder(BaseSink):
         chunk_size: int = 1024 * 1024,
         geometry: Mapping[str, Any] | None = None,
         flush_interval_s: float = 1.0,
+        world: str | WorldCodec = DEFAULT_WORLD,
     ) -> None:
         if compression not in ("zstd", "lz4", "none"):
             raise ConfigError(f"compression must be zstd, lz4 or none, got {compression!r}")
@@ -128,6 +101,8 @@ class McapRecorder(BaseSink):
         self.chunk_size = chunk_size
         self.geometry = dict(geometry) if geometry is not None else None
         self.flush_interval_s = flush_interval_s
+        self.world_codec = get_world(world) if isinstance(world, str) else world
+        self._world_enc: WorldEncoder | None = None
         self._stream: IO[bytes] | None = None
         self._owns_stream = False
         self._w: ChunkedWriter | None = None
@@ -143,7 +118,6 @@ class McapRecorder(BaseSink):
         self.last_t_ns = 0
         self.start_ns: int | None = None
         self.summary: RunSummary | None = None
-        self._entity_ids: dict[str, bytes] = {}
 
     # -- context manager
     def __enter__(self) -> McapRecorder:
@@ -187,7 +161,8 @@ class McapRecorder(BaseSink):
             for c in run.agent.get("components", [])
             if c.get("kind") == "sensor"
         }
-        self._schemas = SchemaSet(sensors)
+        self._schemas = SchemaSet(sensors, self.world_codec.proto_files)
+        self._world_enc = self.world_codec.encoder(self._schemas.message_class)
         if isinstance(self.path, str | Path):
             self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
             self._owns_stream = True
@@ -206,10 +181,9 @@ class McapRecorder(BaseSink):
         self.last_t_ns = run.start_ns
         if self.geometry is not None:
             self._w.add_metadata("bbs.world", {"geometry": _dumps(self.geometry)})
-            scene = _scene_from_geometry(self._schemas, self.geometry, run.start_ns)
-            if scene is not None:
-                cid = self._channel("/world/scene", SCENE_UPDATE)
-                self._w.add_message(cid, run.start_ns, run.start_ns, scene)
+            t = run.start_ns
+            for topic, data in self._world_enc.scene(t, self.geometry):
+                self._w.add_message(self._world_channel(topic), t, t, data)
 
     def vote(self, vote: Vote) -> None:
         w = self._w
@@ -219,32 +193,19 @@ class McapRecorder(BaseSink):
         ch = self._vote_ch.get(key)
         if ch is None:
             cid = self._channel(f"/bbs/votes/{vote.effector}/{vote.behavior}", VOTE)
-            names = _string_field(0x2A, vote.behavior) + _string_field(0x32, vote.effector)
-            st = struct.Struct(f"<BQHIQQBdBdBqBq{len(names)}sBqBq")
+            names = string_field(_K_BEHAVIOR, vote.behavior) + string_field(
+                _K_EFFECTOR, vote.effector
+            )
+            st = _vote_struct(names)
             ch = self._vote_ch[key] = (cid, st, names)
         cid, st, names = ch
         t = vote.arrival_ns
         record = st.pack(
-            5,
-            st.size - 9,
-            cid,
-            0,
-            t,
-            vote.cast_ns,
-            0x09,
-            vote.value,
-            0x11,
-            vote.priority,
-            0x19,
-            vote.lifetime_ns,
-            0x21,
-            vote.seq,
-            names,
-            0x39,
-            vote.cast_ns,
-            0x41,
-            t,
-        )
+            _MSG, st.size - RECORD_HEADER_SIZE, cid, 0, t, vote.cast_ns,
+            _K_VALUE, vote.value, _K_PRIORITY, vote.priority,
+            _K_LIFETIME, vote.lifetime_ns, _K_SEQ, vote.seq,
+            names, _K_CAST, vote.cast_ns, _K_ARRIVAL, t,
+        )  # fmt: skip
         w.add_record(cid, t, record)
         self.counts["votes"] += 1
         self.last_t_ns = t
@@ -257,15 +218,16 @@ class McapRecorder(BaseSink):
         ch = self._out_ch.get(key)
         if ch is None:
             cid = self._channel(f"/bbs/effectors/{output.effector}", EFFECTOR_OUTPUT)
-            winner = _string_field(0x22, output.winner) if output.winner else b""
-            eff = _string_field(0x32, output.effector)
-            st = struct.Struct(f"<BQHIQQBdBBBI{len(winner)}sBB{len(eff)}sBq")
+            winner = string_field(_O_WINNER, output.winner) if output.winner else b""
+            eff = string_field(_O_EFFECTOR, output.effector)
+            st = _output_struct(winner, eff)
             ch = self._out_ch[key] = (cid, st, winner, eff)
         cid, st, winner, eff = ch
         t = output.t_ns
         record = st.pack(
-            5, st.size - 9, cid, 0, t, t, 0x09, output.value, 0x10, output.mode, 0x1D,
-            output.n_live, winner, 0x28, output.clamped, eff, 0x39, t,
+            _MSG, st.size - RECORD_HEADER_SIZE, cid, 0, t, t, _O_VALUE, output.value,
+            _O_MODE, output.mode, _O_NLIVE, output.n_live, winner, _O_CLAMPED, output.clamped,
+            eff, _O_T, t,
         )  # fmt: skip
         w.add_record(cid, t, record)
         self.counts["outputs"] += 1
@@ -305,51 +267,26 @@ class McapRecorder(BaseSink):
         self.counts["events"] += 1
         self.last_t_ns = event.t_ns
 
+    def _world_channel(self, topic: str) -> int:
+        cid = self._topic_ch.get(topic)
+        if cid is None:
+            schema = self.world_codec.topics.get(topic)
+            if schema is None:
+                raise ConfigError(
+                    f"world codec {self.world_codec.name!r} wrote topic {topic!r}, "
+                    "which is not among its topics"
+                )
+            cid = self._channel(topic, schema)
+        return cid
+
     def world(self, t_ns: int, snapshot: Mapping[str, Any]) -> None:
-        """Ground truth: ``/world/state`` (everything, exact), ``/world/boat`` (a Foxglove
-        pose) and ``/world/scene`` (the moving obstacles). Encoded by hand: these fixed
-        messages cost several times more through protobuf objects."""
-        w = self._w
-        if w is None:
+        """Ground truth, as the world's codec encodes it (the canal's: ``/world/state``,
+        ``/world/boat`` and ``/world/scene``)."""
+        w, enc = self._w, self._world_enc
+        if w is None or enc is None:
             return
-        boat = snapshot.get("boat")
-        movers = snapshot.get("movers") or ()
-        try:
-            mv = [
-                (str(m.get("name", "")), float(m.get("x", 0.0)), float(m.get("y", 0.0)),
-                 float(m.get("radius", 0.0)))
-                for m in movers
-            ]  # fmt: skip
-        except (TypeError, ValueError, AttributeError) as err:
-            raise ConfigError(f"world snapshot: malformed movers: {err}") from err
-        if isinstance(boat, Mapping):
-            x, y = float(boat.get("x", 0.0)), float(boat.get("y", 0.0))
-            heading = float(boat.get("heading", 0.0))
-            state = _WS_HEAD.pack(
-                0x09, t_ns, 0x11, x, 0x19, y, 0x21, heading,
-                0x29, float(boat.get("speed", 0.0)), 0x31, float(boat.get("yaw_rate", 0.0)),
-            ) + b"\x38" + _varint(int(snapshot.get("buoys_passed", 0)) & _U64)  # fmt: skip
-            for name, mx, my, mr in mv:
-                body = _string_field(0x0A, name) + _MOVER.pack(0x11, mx, 0x19, my, 0x21, mr)
-                state += b"\x42" + _varint(len(body)) + body
-            w.add_message(self._channel("/world/state", WORLD_STATE), t_ns, t_ns, state)
-            pose = _len_field(0x0A, _stamp_bytes(t_ns)) + _WORLD_ID + _len_field(
-                0x1A,
-                _POSE_POS + _POINT.pack(0x09, x, 0x11, y, 0x19, 0.0)
-                + _POSE_ORI + _QUAT.pack(0x09, 0.0, 0x11, 0.0, 0x19, math.sin(heading / 2),
-                                         0x21, math.cos(heading / 2)),
-            )  # fmt: skip
-            w.add_message(self._channel("/world/boat", POSE_IN_FRAME), t_ns, t_ns, pose)
-        if mv:
-            stamp = _len_field(0x0A, _stamp_bytes(t_ns))
-            ids = self._entity_ids
-            scene = b"".join(
-                _len_field(0x12, stamp + (ids.get(name) or ids.setdefault(
-                    name, _WORLD_ID + _string_field(0x1A, f"obstacle/{name}")))
-                    + _len_field(0x52, _cylinder(mx, my, mr)))
-                for name, mx, my, mr in mv
-            )  # fmt: skip
-            w.add_message(self._channel("/world/scene", SCENE_UPDATE), t_ns, t_ns, scene)
+        for topic, data in enc.encode(t_ns, snapshot):
+            w.add_message(self._world_channel(topic), t_ns, t_ns, data)
         self.counts["world"] += 1
         self.last_t_ns = t_ns
 
@@ -388,110 +325,3 @@ def _dumps(obj: Any) -> str:
         return str(o)
 
     return strict_json(obj, default)
-
-
-# -- world ground truth as Foxglove messages --------------------------------------------------
-
-
-def _stamp(t_ns: int) -> dict[str, int]:
-    return {"seconds": t_ns // 1_000_000_000, "nanos": t_ns % 1_000_000_000}
-
-
-_COLORS = {
-    "red": (0.9, 0.1, 0.1, 1.0),
-    "green": (0.1, 0.7, 0.2, 1.0),
-    "yellow": (0.95, 0.85, 0.1, 1.0),
-    "blue": (0.1, 0.3, 0.9, 1.0),
-    "white": (1.0, 1.0, 1.0, 1.0),
-    "black": (0.1, 0.1, 0.1, 1.0),
-}
-
-
-def _color(name: Any, default: tuple[float, float, float, float]) -> dict[str, float]:
-    r, g, b, a = _COLORS.get(str(name).lower(), default)
-    return {"r": r, "g": g, "b": b, "a": a}
-
-
-def _point(p: Any) -> dict[str, float]:
-    if isinstance(p, Mapping):
-        return {"x": float(p["x"]), "y": float(p["y"])}
-    return {"x": float(p[0]), "y": float(p[1])}
-
-
-def _disc(x: float, y: float, r: float, h: float, color: dict[str, float]) -> dict[str, Any]:
-    return {
-        "pose": {"position": {"x": x, "y": y, "z": h / 2}, "orientation": {"w": 1.0}},
-        "size": {"x": 2 * r, "y": 2 * r, "z": h},
-        "bottom_scale": 1.0,
-        "top_scale": 1.0,
-        "color": color,
-    }
-
-
-def _entity(t_ns: int, eid: str, **prims: Any) -> dict[str, Any]:
-    return {"timestamp": _stamp(t_ns), "frame_id": WORLD_FRAME, "id": eid, **prims}
-
-
-def _scene_from_geometry(
-    schemas: SchemaSet, geometry: Mapping[str, Any], t_ns: int
-) -> bytes | None:
-    """Banks as lines, buoys as spheres, obstacles and the dock as cylinders. Geometry that
-    does not have this shape is kept in the ``bbs.world`` metadata only."""
-    try:
-        entities = []
-        for i, bank in enumerate(geometry.get("banks") or []):
-            pts = [_point(p) for p in bank]
-            line = {
-                "type": 0,
-                "pose": {"orientation": {"w": 1.0}},
-                "thickness": 0.3,
-                "points": pts,
-                "color": _color("", (0.55, 0.4, 0.25, 1.0)),
-            }
-            entities.append(_entity(t_ns, f"bank/{i}", lines=[line]))
-        for i, b in enumerate(geometry.get("buoys") or []):
-            r = float(b.get("radius", 0.5))
-            sphere = {
-                "pose": {
-                    "position": {"x": float(b["x"]), "y": float(b["y"])},
-                    "orientation": {"w": 1.0},
-                },
-                "size": {"x": 2 * r, "y": 2 * r, "z": 2 * r},
-                "color": _color(b.get("color", ""), (1.0, 0.5, 0.0, 1.0)),
-            }
-            entities.append(_entity(t_ns, f"buoy/{i}", spheres=[sphere]))
-        for o in geometry.get("obstacles") or []:
-            if o.get("moving"):
-                continue  # moving obstacles come with each world snapshot
-            c = _disc(
-                float(o["x"]), float(o["y"]), float(o.get("radius", 1.0)), 1.0,
-                _color("", (0.4, 0.4, 0.45, 1.0)),
-            )  # fmt: skip
-            entities.append(_entity(t_ns, f"obstacle/{o.get('name', '')}", cylinders=[c]))
-        dock = geometry.get("dock")
-        if isinstance(dock, Mapping):
-            c = _disc(
-                float(dock["x"]), float(dock["y"]), float(dock.get("radius", 2.0)), 0.1,
-                _color("", (0.2, 0.6, 1.0, 0.5)),
-            )  # fmt: skip
-            entities.append(_entity(t_ns, "dock", cylinders=[c]))
-        if not entities:
-            return None
-        msg = schemas.message_class(SCENE_UPDATE)(entities=entities)
-        return bytes(msg.SerializeToString())
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError):
-        return None
-
-
-def _movers_scene(schemas: SchemaSet, t_ns: int, movers: Any) -> bytes:
-    entities = []
-    for m in movers:
-        try:
-            c = _disc(
-                float(m["x"]), float(m["y"]), float(m.get("radius", 1.0)), 1.0,
-                _color("", (0.8, 0.3, 0.6, 1.0)),
-            )  # fmt: skip
-        except (KeyError, TypeError, ValueError):
-            continue
-        entities.append(_entity(t_ns, f"obstacle/{m.get('name', '')}", cylinders=[c]))
-    return bytes(schemas.message_class(SCENE_UPDATE)(entities=entities).SerializeToString())
