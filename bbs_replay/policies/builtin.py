@@ -406,13 +406,13 @@ def make_damn(settings: Mapping[str, float | int]) -> Policy:
         """Command arbitration by voting, after Rosenblatt's DAMN arbiter: the commands are
         candidates spaced ``step`` apart on a grid anchored at 0 (within the effector's
         range, and within 4 sigma of the votes), and the votes' own values; each counted
-        vote spreads its priority over them with a Gaussian kernel of standard deviation ``sigma`` around its value (a
-        value beyond the range votes for the range's edge); the candidate with the highest
-        total wins. ``step`` (0.01) and ``sigma`` (0.1) are in
-        the effector's units, whatever its range (``damn:step=0.05,sigma=0.2``). Ties go to
-        the candidate nearer the votes' weighted mean, then to the one nearer zero. Unlike
-        a mean, two opposed votes (pass left, pass right) give one of them. Keeps the seed's
-        special cases; zero-priority votes weigh 1 in the fallback."""
+        vote spreads its priority over them with a Gaussian kernel of standard deviation
+        ``sigma`` around its value (a value beyond the range votes for the range's edge);
+        the candidate with the highest total wins. ``step`` (0.01) and ``sigma`` (0.1) are
+        in the effector's units, whatever its range (``damn:step=0.05,sigma=0.2``). Ties go
+        to the candidate nearer the votes' weighted mean, then to the one nearer zero.
+        Unlike a mean, two opposed votes (pass left, pass right) give one of them. Keeps the
+        seed's special cases; zero-priority votes weigh 1 in the fallback."""
         return special_cases(
             live, ctx, lambda votes: _damn_pick(votes, ctx.lo, ctx.hi, step, sigma)[0]
         )
