@@ -121,9 +121,10 @@ def render(rep: Mapping[str, Any], *, markdown: bool = False) -> str:
         out += ["", *("note: " + n for n in rep["notes"])]
     out.append("")
     out.append(
-        "presence: ticks with a live vote; weight: mean share of the output's weight; override: "
-        "ticks holding the p_max override; suppr.: zero-priority vote ignored; LOO|d|: mean "
-        "|output - output without it|; phi: Shapley value (docs/analyzers.md)."
+        "presence: ticks with a live vote; weight: mean share of the output the policy "
+        "attributes to it; override: ticks holding the p_max override; suppr.: its zero-priority "
+        "vote given no share; LOO|d|: mean |output - output without it|; phi: Shapley value, "
+        "credit for bringing the output to what it was (docs/analyzers.md)."
     )
     return _wrap("\n".join(out)) + "\n"
 

@@ -127,7 +127,7 @@ def seed_claim(
                     [int(stats[b]["votes"]) / window.duration_s for b in voted],
                     [float(per[pol][b]["presence"] or 0.0) for b in voted]),
             })  # fmt: skip
-        findings += _findings(eff, eff_rate, slow, voted, per, idle)
+        findings += _findings(eff, eff_rate, slow, voted, per, idle, rates, stats)
     return {"rows": rows, "summary": summary, "findings": findings}
 
 
@@ -138,7 +138,10 @@ def _findings(
     voted: list[str],
     per: dict[str, dict[str, dict[str, float | None]]],
     idle: dict[str, float],
+    rates: Mapping[str, float],
+    stats: Mapping[str, Mapping[str, Any]],
 ) -> list[str]:
+    """What the numbers show, and no more."""
     out = []
     if slow:
         co = np.mean([per["consume_once"][b]["presence"] or 0.0 for b in slow])
@@ -153,9 +156,21 @@ def _findings(
     acc = [(per["weighted_accumulate"][b]["votes_per_tick"] or 0.0, b) for b in voted]
     if acc:
         k, b = max(acc)
+        a_share = per["weighted_accumulate"][b]["weight_share"] or 0.0
+        w_share = per["weighted"][b]["weight_share"] or 0.0
+        life = stats.get(b, {}).get("mean_lifetime_s")
+        rl = f" (about its rate x lifetime, {rates[b] * life:.1f})" if b in rates and life else ""
+        ratio = f", {a_share / w_share:.2f}x" if w_share else ""
         out.append(
-            f"{eff}: without supersede (weighted_accumulate) {b} counts {k:.2f} votes per tick "
-            f"on average, so its priority counts {k:.2f} times; with supersede every behavior "
-            "counts exactly 1"
+            f"{eff}: without supersede (weighted_accumulate) {b} has {k:.2f} votes live per "
+            f"tick on average{rl}; its weight share is {100 * a_share:.1f}% there against "
+            f"{100 * w_share:.1f}% with supersede (weighted){ratio}"
+        )
+    fast = [b for b in voted if eff_rate and rates.get(b, 0.0) > eff_rate]
+    if eff_rate and not fast:
+        out.append(
+            f"{eff}: no behavior votes faster than the effector ({eff_rate:g} Hz), so the "
+            "seed's first problem (a fast voter over-counting) is not exercised here; the "
+            "fast_voter scenario exercises it"
         )
     return out

@@ -121,3 +121,29 @@ def test_report_leaders_per_leg_on_the_simulation(sim_log: RunLog) -> None:
     for r in rep["legs"]:
         assert sum(r["shares"].values()) <= 1.0 + 1e-9
         assert r["leader_share"] == max(r["shares"].values())
+
+
+def test_fast_voter_makes_the_seeds_first_claim_visible() -> None:
+    """On the built-in fast_voter scenario (avoid_obstacle at 100 Hz into a 10 Hz speed
+    effector), the fast behavior's share without supersede is well above its share with it."""
+    from analyzers.influence import log_window
+    from bbs_replay.sim import load_scenario, simulate
+
+    sink = MemorySink()
+    simulate(load_scenario("fast_voter"), seed=0, duration_ns=seconds(40), sinks=[sink])
+    log = from_memory(sink)
+    sc = seed_claim(log, prepare(log), log_window(log))
+    row = {(r["effector"], r["behavior"], r["policy"]): r for r in sc["rows"]}
+    fast_acc = row[("speed", "avoid_obstacle", "weighted_accumulate")]
+    fast_w = row[("speed", "avoid_obstacle", "weighted")]
+    assert fast_acc["rate_hz"] >= 10 * fast_acc["effector_rate_hz"]
+    assert fast_acc["votes_per_tick"] > 20
+    assert fast_acc["weight_share"] > 1.3 * fast_w["weight_share"] > 0
+    assert any("avoid_obstacle has" in f and "x" in f for f in sc["findings"])
+    assert not any("not exercised" in f for f in sc["findings"] if f.startswith("speed"))
+    # the default scenario has no voter faster than its speed effector: the findings say so
+    from analyzers_support import default_sim_log
+
+    log = default_sim_log()
+    sc = seed_claim(log, prepare(log), log_window(log))
+    assert any(f.startswith("speed") and "not exercised" in f for f in sc["findings"])

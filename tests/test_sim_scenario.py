@@ -42,7 +42,7 @@ def test_default_scenario_values() -> None:
     assert any(not (o.vx or o.vy) for o in world.obstacles), "at least one rock"
 
 
-@pytest.mark.parametrize("name", ["default", "harder"])
+@pytest.mark.parametrize("name", ["default", "harder", "fast_voter"])
 def test_fixture_copies_match_the_packaged_builtins(name: str) -> None:
     assert (FIXTURES / f"{name}.toml").read_text() == (PACKAGED / f"{name}.toml").read_text()
     assert load_scenario(str(FIXTURES / f"{name}.toml")).config == load_scenario(name).config
