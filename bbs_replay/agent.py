@@ -54,8 +54,9 @@ class Agent:
         if not (isinstance(p_max, int | float) and 0 < p_max < float("inf")):
             raise ConfigError(f"p_max must be a finite number > 0, got {p_max!r}")
         self.p_max = float(p_max)
-        self.policy_name = policy
         self.policy: Policy = get_policy(policy)
+        # a policy with parameters is recorded by its canonical name (decay:tau=0.1s)
+        self.policy_name = self.policy.name if self.policy.settings else policy
         self.supersede = supersede
         self.sensors: dict[str, Sensor] = {}
         self.behaviors: dict[str, Behavior] = {}

@@ -127,7 +127,9 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
             recorded = {}
     world = world_of(by_topic)
     mission_out = world.mission(recorded, lambda topic: _last_message(s, topic), world_geometry(s))
-    span = info["duration_s"]
+    start = config.start_ns
+    end = summary["end_ns"] if summary and summary.get("end_ns") is not None else info["end_ns"]
+    run_s = (end - start) / 1e9 if end is not None else 0.0
     components = []
     for c in config.specs:
         name, period = c.name, c.period_ns
@@ -146,10 +148,8 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
             "period_ns": period,
             "rate_hz": 1e9 / period if period else None,
             "messages": n,
-            "measured_rate_hz": n / span if span > 0 else None,
+            "measured_rate_hz": n / run_s if run_s > 0 else None,  # over the run, as documented
         })  # fmt: skip
-    start = config.start_ns
-    end = summary["end_ns"] if summary and summary.get("end_ns") is not None else info["end_ns"]
 
     def count(prefix: str) -> int:
         return sum(t["messages"] for t in info["topics"] if t["topic"].startswith(prefix))
@@ -164,7 +164,7 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
         "clock": config.clock,
         "run_start_ns": start,
         "run_end_ns": end,
-        "run_duration_s": (end - start) / 1e9 if end is not None else 0.0,
+        "run_duration_s": run_s,
         "planned_duration_s": config.duration_ns / 1e9,
         "scenario": config.scenario.splitlines()[0] if config.scenario else "",
         "counts": {

@@ -181,3 +181,25 @@ def test_every_info_json_key_is_documented(tmp_path: Path) -> None:
         assert f"`{key}`" in section, key
     for key in data["components"][0]:
         assert f"`{key}`" in section, key
+
+
+def test_measured_rates_are_over_the_runs_duration(tmp_path: Path) -> None:
+    """A 1 Hz behavior in a 10 s run: 10 votes over 10 s is 1 Hz, though its messages span
+    only 9 s (issue 11: the rate was divided by the message span)."""
+    from conftest import Fixed
+
+    from bbs_replay import Agent, Ballot, Effector, hz
+
+    agent = Agent()
+    agent.add(Fixed("slow", hz(1), [Ballot("out", 1.0, 1.0, seconds(2))]),
+              Effector("out", hz(1)))  # fmt: skip
+    path = tmp_path / "slow.mcap"
+    with McapRecorder(path) as rec:
+        agent.run(seconds(10), seed=0, sinks=[rec])
+    res = run("info", str(path), "--format", "json")
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    comp = {c["name"]: c for c in doc["components"]}
+    assert comp["slow"]["messages"] == 10
+    assert comp["slow"]["measured_rate_hz"] == pytest.approx(10 / doc["run_duration_s"])
+    assert doc["run_duration_s"] == pytest.approx(10.0)

@@ -114,3 +114,25 @@ def test_a_user_module_raising_systemexit_is_one_clear_line(
     monkeypatch.chdir(tmp_path)
     code, _out, err = run("replay", str(log), "--policy", "quitter:fn")
     assert code != 0 and "cannot import module 'quitter'" in err
+
+
+def test_a_log_naming_a_policy_with_parameters_replays_exactly_without_trust(
+    tmp_path: Path,
+) -> None:
+    """``decay:tau=0.1s`` is a built-in with parameters, not a module: no trust needed."""
+    agent = Agent(policy="decay:tau=100ms")
+    agent.add(
+        Fixed("a", hz(10), [Ballot("out", 1.0, priority=1.0, lifetime_ns=millis(300))]),
+        Fixed("b", hz(3), [Ballot("out", 3.0, priority=3.0, lifetime_ns=millis(700))]),
+        Effector("out", hz(10), lo=-5.0, hi=5.0, idle=Idle.fixed(0.0)),
+    )
+    path = tmp_path / "decay.mcap"
+    with McapRecorder(path) as rec:
+        agent.run(2_000_000_000, seed=1, sinks=[rec])
+    code, out, err = run("replay", str(path), "--format", "json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["live_policy"] == "decay:tau=0.1s"  # recorded by its canonical name
+    rows = doc["rows"]
+    assert [r["policy"] for r in rows] == ["decay:tau=0.1s"]
+    assert rows[0]["frac_changed"] == 0.0 and rows[0]["ticks"] == 20

@@ -9,6 +9,7 @@ import click
 
 from ..policies import available, get_policy
 from ..policies.check import CORE_LAWS, check_policy
+from ..policies.registry import format_param
 from . import main
 from .output import dump_json, format_option, output_option, text_table, write_table
 
@@ -39,13 +40,17 @@ def policies_cmd(check: str | None, cases: int, seed: int, fmt: str, output: Pat
             "summary": p.summary,
             "live_rule": p.live_rule,
             "supersede": "run" if p.supersede is None else ("on" if p.supersede else "off"),
+            "params": ",".join(f"{q.key}={format_param(q, q.default)}" for q in p.params),
+            "attribution": p.attributes.name,
         }
         for p in available()
     ]
     if fmt == "json":
         dump_json({"policies": rows}, output)
     elif fmt == "text":
-        click.echo(text_table([[r["name"], r["summary"]] for r in rows], ["policy", "rule"]))
+        table = [[r["name"] + (f":{r['params']}" if r["params"] else ""), r["summary"]]
+                 for r in rows]  # fmt: skip
+        click.echo(text_table(table, ["policy", "rule"]))
     else:
         write_table(rows, fmt, output)
 

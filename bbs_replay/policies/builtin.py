@@ -212,7 +212,7 @@ def _highest(live: Sequence[Vote]) -> Vote:
 
 @policy(
     "priority_wta",
-    "winner takes all: the highest-priority live vote alone (twist_mux style)",
+    "winner takes all: the highest-priority live vote alone, the latest on ties",
     attribution=WINNER,
 )
 def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
