@@ -28,7 +28,7 @@ from mcap.opcode import Opcode
 from bbs_replay.errors import ConfigError, LogError
 from bbs_replay.layout import string_field
 from bbs_replay.records import EffectorOutput, Event, Reading
-from bbs_replay.runlog import RunConfig, strict_json
+from bbs_replay.runlog import RunConfig, SensorSpec, parse_components, strict_json
 from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
 from bbs_replay.vote import Vote
 from bbs_replay.worlds import DEFAULT_WORLD, WorldCodec, WorldEncoder, get_world
@@ -156,11 +156,8 @@ class McapRecorder(BaseSink):
             raise LogError("an McapRecorder records one run; make a new one for the next run")
         self._info = run
         self.start_ns = run.start_ns
-        sensors = {
-            str(c["name"]): dict(c.get("fields", {}))
-            for c in run.agent.get("components", [])
-            if c.get("kind") == "sensor"
-        }
+        specs = parse_components(run.agent, "the run's agent")
+        sensors = {c.name: dict(c.fields) for c in specs if isinstance(c, SensorSpec)}
         self._schemas = SchemaSet(sensors, self.world_codec.proto_files)
         self._world_enc = self.world_codec.encoder(self._schemas.message_class)
         if isinstance(self.path, str | Path):
