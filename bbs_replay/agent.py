@@ -27,7 +27,8 @@ from .fusion import FuseContext, Fusion, LiveSet, finish
 from .policies import Policy, get_policy
 from .records import EffectorOutput, Event, EventKind, Mode, Reading
 from .sinks import RunInfo, RunSummary, Sink
-from .vote import Vote, check_ballot
+from .stop import StopFlag
+from .vote import Ballot, Vote, check_ballot
 
 _CONTROL, _WORLD, _SENSOR, _BEHAVIOR, _ARRIVAL, _EFFECTOR = range(6)
 
@@ -61,7 +62,7 @@ class Agent:
         self.sensors: dict[str, Sensor] = {}
         self.behaviors: dict[str, Behavior] = {}
         self.effectors: dict[str, Effector] = {}
-        self._run: _Run | None = None
+        self._run: RunState | None = None
 
     def add(self, *components: Component) -> Agent:
         """Add components; names must be unique across the agent."""
@@ -111,37 +112,53 @@ class Agent:
         scenario: str = "",
         clock: str = "sim",
         progress: Callable[[int], None] | None = None,
+        stop: StopFlag | None = None,
     ) -> RunSummary:
         """Run for ``duration_ns`` (or until ``world.done()``) and return the summary.
 
         ``schedule`` holds ``(t_ns, "enable" | "disable", behavior)`` controls. ``clock="wall"``
         runs in real time: times are Unix epoch ns and the loop sleeps until each event.
-        ``progress(t_ns)`` is called about a hundred times over the run.
+        ``progress(t_ns)`` is called about a hundred times over the run. When ``stop`` is
+        set (by a signal handler, see :mod:`bbs_replay.stop`, or another thread) the run ends
+        between two events, as interrupted, and the summary is returned.
         """
         if isinstance(duration_ns, bool) or not isinstance(duration_ns, int) or duration_ns <= 0:
             raise ConfigError(f"duration_ns must be an int > 0, got {duration_ns!r}")
         if clock not in ("sim", "wall"):
             raise ConfigError(f"clock must be 'sim' or 'wall', got {clock!r}")
-        if not self.effectors:
-            raise ConfigError("the agent has no effector")
-        for b in self.behaviors.values():
-            missing = [s for s in b.sensors if s not in self.sensors]
-            if missing:
-                raise ConfigError(f"behavior {b.name!r} uses unknown sensor(s) {missing}")
-        run = _Run(self, seed, list(sinks), world, physics_period_ns, clock, scenario, duration_ns)
+        self.check()
+        run = RunState(
+            self, seed, list(sinks), world, physics_period_ns, clock, scenario, duration_ns
+        )
         for t, action, name in schedule:
             if action not in ("enable", "disable") or name not in self.behaviors:
                 raise ConfigError(f"bad schedule entry {(t, action, name)!r}")
             run.push_control(t, action == "enable", name)
         self._run = run
         try:
-            return run.loop(progress)
+            return run.loop(progress, stop)
         finally:
             self._run = None
 
+    def check(self) -> None:
+        """Refuse an agent that cannot run: no effector, or a behavior using an unknown
+        sensor."""
+        if not self.effectors:
+            raise ConfigError("the agent has no effector")
+        for b in self.behaviors.values():
+            missing = [s for s in b.sensors if s not in self.sensors]
+            if missing:
+                raise ConfigError(f"behavior {b.name!r} uses unknown sensor(s) {missing}")
 
-class _Run:
-    """The mutable state of one run; the agent itself stays configuration."""
+
+class RunState:
+    """The mutable state of one run; the agent itself stays configuration.
+
+    Shared by the discrete-event loop below (:meth:`loop`) and the real-time executor
+    (:mod:`bbs_replay.realtime`): both stamp times, validate ballots, deliver votes, fuse,
+    emit events and call the sinks through these methods, so a simulated and a real-time run
+    of one agent give the same kinds of records in the same shapes.
+    """
 
     def __init__(
         self,
@@ -161,7 +178,7 @@ class _Run:
         self.physics_period_ns = physics_period_ns
         self.wall = clock == "wall"
         self.base = time.time_ns() if self.wall else 0
-        self.end = self.base + duration_ns
+        self.end_ns = self.base + duration_ns
         self.info = RunInfo(
             package_version=__version__,
             policy=agent.policy_name,
@@ -200,6 +217,8 @@ class _Run:
         self.seq = 0
         self.now = self.base
         self.summary = RunSummary()
+        self.started: list[Component] = []
+        self.ended = False
 
     # -- scheduling
     def push(self, t: int, cls: int, key: int, payload: Any) -> None:
@@ -227,22 +246,46 @@ class _Run:
             self.enabled[name] = on
             self.emit_event(EventKind.ENABLED if on else EventKind.DISABLED, name)
 
-    # -- the loop
-    def loop(self, progress: Callable[[int], None] | None) -> RunSummary:
-        agent, world, summary = self.agent, self.world, self.summary
-        started: list[Component] = []
+    # -- start and end, shared with the real-time executor
+    def begin(self) -> None:
+        """Start the sinks, set every component up, reset the world, emit ``started``."""
+        for s in self.sinks:
+            s.start(self.info)
+        for c in (*self.sensors, *self.behaviors, *self.effectors):
+            c.setup()
+            self.started.append(c)
+        world = self.world
+        if world is not None and hasattr(world, "reset"):
+            world.reset(self.seed)
+        self.emit_event(EventKind.STARTED, "agent", f"policy={self.agent.policy_name}")
+
+    def end(self) -> None:
+        """Shut every started component down, take the world's metrics, finish the sinks
+        (exactly once, also after an error)."""
+        if self.ended:
+            return
+        self.ended = True
+        for c in self.started:
+            try:
+                c.shutdown()
+            except Exception as err:  # shutdown must not mask the run's own outcome
+                self.emit_event(EventKind.FAULT, c.name, f"shutdown: {err!r}")
+        world = self.world
+        if world is not None and hasattr(world, "metrics"):
+            self.summary.mission = dict(world.metrics())
+        for s in self.sinks:
+            s.finish(self.summary)
+
+    # -- the discrete-event loop
+    def loop(
+        self, progress: Callable[[int], None] | None, stop: StopFlag | None = None
+    ) -> RunSummary:
+        world, summary = self.world, self.summary
         try:
-            for s in self.sinks:
-                s.start(self.info)
-            for c in (*self.sensors, *self.behaviors, *self.effectors):
-                c.setup()
-                started.append(c)
+            self.begin()
             # the world's optional hooks, looked up once rather than at every physics step
             snapshot = getattr(world, "snapshot", None)
             done = getattr(world, "done", None)
-            if world is not None and hasattr(world, "reset"):
-                world.reset(self.seed)
-            self.emit_event(EventKind.STARTED, "agent", f"policy={agent.policy_name}")
             if world is not None:
                 self.push(self.base, _WORLD, 0, 0)
             for cls, comps in (
@@ -253,9 +296,13 @@ class _Run:
                 for i, c in enumerate(comps):
                     self.push(self.activation(c, 0), cls, i, 0)
             stopped_early = False
-            step = max(1, (self.end - self.base) // 100)
+            step = max(1, (self.end_ns - self.base) // 100)
             next_progress = self.base + step
-            while self.heap and self.heap[0][0] < self.end:
+            while self.heap and self.heap[0][0] < self.end_ns:
+                if stop is not None and stop.signum is not None:
+                    summary.interrupted = True
+                    stopped_early = True
+                    break
                 t, cls, key, _, payload = heapq.heappop(self.heap)
                 if self.wall:
                     delay = t - time.time_ns()
@@ -268,10 +315,9 @@ class _Run:
                 if cls == _ARRIVAL:
                     self.arrive(t, payload)
                 elif cls == _EFFECTOR:
-                    self.tick(t, self.effectors[key])
-                    self.push(
-                        self.activation(self.effectors[key], payload + 1), cls, key, payload + 1
-                    )
+                    e = self.effectors[key]
+                    e.apply(self.tick(t, e, e.last.value if e.last is not None else None))
+                    self.push(self.activation(e, payload + 1), cls, key, payload + 1)
                 elif cls == _BEHAVIOR:
                     b = self.behaviors[key]
                     if self.enabled[b.name]:
@@ -296,59 +342,70 @@ class _Run:
                 else:  # _CONTROL
                     on, name = payload
                     self.set_enabled(name, on)
-            summary.end_ns = self.now if stopped_early else self.end
+            summary.end_ns = self.now if stopped_early else self.end_ns
             self.emit_event(EventKind.FINISHED, "agent")
         except BaseException:
             summary.interrupted = True
             summary.end_ns = self.now
             raise
         finally:
-            for c in started:
-                try:
-                    c.shutdown()
-                except Exception as err:  # shutdown must not mask the run's own outcome
-                    self.emit_event(EventKind.FAULT, c.name, f"shutdown: {err!r}")
-            if world is not None and hasattr(world, "metrics"):
-                summary.mission = dict(world.metrics())
-            for s in self.sinks:
-                s.finish(summary)
+            self.end()
         return summary
 
+    # -- one event each, shared with the real-time executor
     def sense(self, t: int, sensor: Sensor) -> None:
         try:
             data = sensor.sample(t)
         except Exception as err:
             self.fault(sensor.name, err)
             return
-        reading = Reading(sensor.name, t, data)
-        self.latest[sensor.name] = reading
+        self.reading(Reading(sensor.name, t, data))
+
+    def reading(self, reading: Reading) -> None:
+        """Keep a sensor's new reading as its latest and send it to the sinks."""
+        self.latest[reading.sensor] = reading
         self.summary.readings += 1
         for s in self.sinks:
             s.reading(reading)
 
+    def readings_for(self, b: Behavior) -> dict[str, Reading | None]:
+        """The latest reading of each sensor ``b`` uses."""
+        return {name: self.latest[name] for name in b.sensors}
+
     def behave(self, t: int, b: Behavior) -> None:
-        readings = {name: self.latest[name] for name in b.sensors}
         try:
-            ballots = list(b.step(t, readings) or ())
+            ballots = list(b.step(t, self.readings_for(b)) or ())
         except Exception as err:
-            self.fault(b.name, err)
-            if b.on_fault == "restart" and self.restarts[b.name] < b.max_restarts:
-                self.restarts[b.name] += 1
-                try:
-                    b.setup()
-                except Exception as err2:
-                    self.fault(b.name, err2)
-                    self.set_enabled(b.name, False)
-                else:
-                    self.emit_event(
-                        EventKind.RESTARTED,
-                        b.name,
-                        f"restart {self.restarts[b.name]} of {b.max_restarts}",
-                    )
-            else:
-                self.set_enabled(b.name, False)
+            self.behavior_fault(b, err)
             return
+        for ballot in self.accept(b, ballots):
+            self.push(t + b.latency_ns, _ARRIVAL, 0, (b.name, ballot, t))
+
+    def behavior_fault(self, b: Behavior, err: BaseException) -> None:
+        """A behavior's step raised: a ``fault`` event, then ``setup()`` again and a
+        ``restarted`` event (``on_fault="restart"``, within ``max_restarts``) or disabled."""
+        self.fault(b.name, err)
+        if b.on_fault == "restart" and self.restarts[b.name] < b.max_restarts:
+            self.restarts[b.name] += 1
+            try:
+                b.setup()
+            except Exception as err2:
+                self.fault(b.name, err2)
+                self.set_enabled(b.name, False)
+            else:
+                self.emit_event(
+                    EventKind.RESTARTED,
+                    b.name,
+                    f"restart {self.restarts[b.name]} of {b.max_restarts}",
+                )
+        else:
+            self.set_enabled(b.name, False)
+
+    def accept(self, b: Behavior, ballots: Iterable[Any]) -> list[Ballot]:
+        """The ballots that keep the vote rules; each bad one is a ``refused_vote`` event
+        naming the field, and counted."""
         p_max = self.agent.p_max
+        good = []
         for ballot in ballots:
             bad = check_ballot(ballot, p_max, self.effector_names)
             if bad is not None:
@@ -356,9 +413,12 @@ class _Run:
                 self.summary.refused[b.name] = self.summary.refused.get(b.name, 0) + 1
                 self.emit_event(EventKind.REFUSED_VOTE, b.name, f"{field} {problem}")
                 continue
-            self.push(t + b.latency_ns, _ARRIVAL, 0, (b.name, ballot, t))
+            good.append(ballot)
+        return good
 
     def arrive(self, t: int, payload: tuple[str, Any, int]) -> None:
+        """Deliver a vote at ``t``: it gets the next ``seq`` and enters its live set. Votes
+        must arrive in time order."""
         behavior, ballot, cast = payload
         vote = Vote(
             behavior,
@@ -376,7 +436,9 @@ class _Run:
         for s in self.sinks:
             s.vote(vote)
 
-    def tick(self, t: int, e: Effector) -> None:
+    def tick(self, t: int, e: Effector, last: float | None) -> EffectorOutput:
+        """Fuse ``e``'s live votes at ``t`` (``last``: its previous output, for the idle
+        rule), send the output to the sinks and return it; the caller applies it."""
         live = self.live[e.name].live(t)
         ctx = self.ctx[e.name]
         ctx.t_ns = t
@@ -385,15 +447,13 @@ class _Run:
         except PolicyError as err:
             self.fault(e.name, err)
             fusion = Fusion(None, Mode.IDLE)
-        last = e.last.value if e.last is not None else None
         value, mode, winner, clamped = finish(fusion, e.lo, e.hi, e.idle, last)
         out = EffectorOutput(e.name, t, value, mode, len(live), winner, clamped)
         self.summary.outputs += 1
         for s in self.sinks:
             s.output(out)
-        e.apply(out)
+        return out
 
     def fault(self, name: str, err: BaseException) -> None:
         self.summary.faults[name] = self.summary.faults.get(name, 0) + 1
         self.emit_event(EventKind.FAULT, name, f"{type(err).__name__}: {err}")
-

@@ -54,6 +54,11 @@ class EventKind:
     FAULT = "fault"
     RESTARTED = "restarted"
     REFUSED_VOTE = "refused_vote"
+    #: real time: a component missed its schedule (a behavior or sensor still busy at its
+    #: next activation, an effector tick fired later than its tolerance)
+    DEADLINE_MISS = "deadline_miss"
+    #: a sink could not keep up and dropped records (counted per kind in the detail)
+    DROPPED = "dropped"
 
 
 @dataclass(frozen=True, slots=True)

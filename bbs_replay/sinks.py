@@ -37,8 +37,11 @@ class RunInfo:
 
 @dataclass
 class RunSummary:
-    """What happened, counted. ``interrupted`` is set when the run ended on an error or
-    Ctrl-C rather than at its end time; ``mission`` holds a world's metrics if it has any."""
+    """What happened, counted. ``interrupted`` is set when the run ended on an error, Ctrl-C
+    or a stop signal rather than at its end time; ``mission`` holds a world's metrics if it
+    has any. In real time, ``deadline_misses`` counts missed activations and late ticks per
+    component, and a sink that drops records under load counts them in ``dropped`` (per
+    kind: ``votes``, ``outputs``, ``readings``, ``events``, ``world``)."""
 
     end_ns: int = 0
     readings: int = 0
@@ -49,6 +52,8 @@ class RunSummary:
     faults: dict[str, int] = field(default_factory=dict)
     interrupted: bool = False
     mission: dict[str, Any] = field(default_factory=dict)
+    deadline_misses: dict[str, int] = field(default_factory=dict)
+    dropped: dict[str, int] = field(default_factory=dict)
 
 
 @runtime_checkable
