@@ -9,9 +9,11 @@ message indexes, then a summary with schemas, channels, statistics, chunk indexe
 indexes and summary offsets.
 
 Memory is bounded by ``chunk_size`` plus one chunk index per closed chunk. A chunk is closed
-when it exceeds ``chunk_size`` or when ``flush_interval_s`` of wall time has passed since the
-last close (checked every 16 messages), and the stream is flushed after each chunk, so a
-writer that dies loses at most about that much.
+when it exceeds ``chunk_size`` or when ``flush_interval_s`` has passed, and the stream is
+flushed after each chunk, so a writer that dies loses at most about that much. With
+``flush_clock="wall"`` the interval is wall time since the last close (checked every 16
+messages); with ``flush_clock="log"`` it is log time since the chunk's first message, so the
+same messages always give the same chunks, and the same bytes, whatever the machine's load.
 """
 
 from __future__ import annotations
@@ -90,9 +92,13 @@ class ChunkedWriter:
         compression: str = "zstd",
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float = 1.0,
+        flush_clock: str = "wall",
     ) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {COMPRESSIONS}, got {compression!r}")
+        if flush_clock not in ("wall", "log"):
+            raise ValueError(f"flush_clock must be 'wall' or 'log', got {flush_clock!r}")
+        self._by_log_time = flush_clock == "log"
         self._stream = stream
         self._compression = compression
         self._compress: Any = None
@@ -197,6 +203,9 @@ class ChunkedWriter:
         # real-time robot (a few messages a second) is flushed about every second too
         if len(buf) >= self.chunk_size:
             self.close_chunk()
+        elif self._by_log_time:
+            if log_time - self._chunk_start >= self._interval_ns:
+                self.close_chunk()
         elif not n & 15 or log_time >= self._next_check:
             self._next_check = log_time + self._interval_ns
             if time.monotonic() - self._last_flush >= self.flush_interval_s:

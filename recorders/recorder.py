@@ -73,7 +73,9 @@ class McapRecorder(BaseSink):
     """Record a run to ``path`` (or an open binary stream).
 
     ``compression`` is ``"zstd"`` (default), ``"lz4"`` or ``"none"``; a chunk closes at
-    ``chunk_size`` bytes or after ``flush_interval_s`` of wall time, whichever comes first.
+    ``chunk_size`` bytes or after ``flush_interval_s``, whichever comes first: of log time in
+    a simulated run (so one scenario and seed give byte-identical files under any machine
+    load), of wall time in a real-time one. :meth:`flush` closes the open chunk now.
     ``geometry`` is the world's static description (``world.geometry()``), recorded in the
     ``bbs.world`` metadata and, through the world's codec, as its static scene. ``world``
     names the codec (``bbs_replay.worlds``) that encodes the world's snapshots, or is one.
@@ -170,6 +172,7 @@ class McapRecorder(BaseSink):
             compression=self.compression,
             chunk_size=self.chunk_size,
             flush_interval_s=self.flush_interval_s,
+            flush_clock="log" if run.clock == "sim" else "wall",
         )
         from bbs_replay._version import __version__
 
@@ -287,6 +290,11 @@ class McapRecorder(BaseSink):
         self.counts["world"] += 1
         self.last_t_ns = t_ns
 
+    def flush(self) -> None:
+        """Close the open chunk and flush the file (a no-op before start or after finish)."""
+        if self._w is not None and not self.finished:
+            self._w.close_chunk()
+
     def finish(self, summary: RunSummary) -> None:
         if self.finished or self._w is None:
             return
@@ -305,6 +313,8 @@ class McapRecorder(BaseSink):
                     "faults": _dumps(summary.faults),
                     "interrupted": "true" if summary.interrupted else "false",
                     "mission": _dumps(summary.mission),
+                    "deadline_misses": _dumps(summary.deadline_misses),
+                    "dropped": _dumps(summary.dropped),
                 },
             )
             self._w.finish()

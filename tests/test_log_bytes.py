@@ -1,0 +1,65 @@
+"""A simulated run's log is a pure function of its inputs, down to the file's bytes: chunks
+close by log time, never by wall time, so a busy machine cannot move their boundaries."""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import threading
+from pathlib import Path
+
+from bbs_replay.sim import build, load_scenario
+from recorders.recorder import McapRecorder
+
+
+def _record(path: Path, seed: int) -> None:
+    setup = build(load_scenario("default"), seed=seed)
+    # a short flush interval: under wall-clock flushing every chunk boundary would move
+    with McapRecorder(path, geometry=setup.world.geometry(), flush_interval_s=0.05) as rec:
+        setup.agent.run(
+            30_000_000_000, seed=setup.seed, sinks=[rec], world=setup.world,
+            physics_period_ns=setup.physics_period_ns, scenario=setup.scenario.text,
+        )  # fmt: skip
+
+
+def _burn(stop: threading.Event) -> None:
+    while not stop.is_set():
+        sum(i * i for i in range(10_000))
+
+
+def _burn_process(seconds: float) -> None:
+    import time
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        sum(i * i for i in range(10_000))
+
+
+def test_two_recordings_of_one_seed_under_load_are_byte_identical(tmp_path: Path) -> None:
+    ctx = multiprocessing.get_context("spawn")
+    burners = [ctx.Process(target=_burn_process, args=(20.0,)) for _ in range(2)]
+    for p in burners:
+        p.start()
+    stop = threading.Event()
+    burner = threading.Thread(target=_burn, args=(stop,))
+    burner.start()
+    try:
+        paths = [tmp_path / f"run{i}.mcap" for i in range(3)]
+        threads = [threading.Thread(target=_record, args=(p, 4)) for p in paths]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    finally:
+        stop.set()
+        burner.join()
+        for p in burners:
+            p.terminate()
+            p.join()
+    digests = {hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
+    assert len(digests) == 1
+    from mcap.reader import make_reader
+
+    with paths[0].open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and len(summary.chunk_indexes) > 100  # time-closed chunks
