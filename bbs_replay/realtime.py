@@ -123,6 +123,10 @@ class RealTimeRunner:
     with the real elapsed time, and sensors sample it under a lock so that they never see a
     half-made step. ``schedule`` holds ``(t_ns from start, "enable" | "disable", behavior)``.
     :meth:`stop`, :meth:`enable` and :meth:`disable` may be called from any thread.
+    ``late_tolerance``: an effector tick more than this fraction of its period late is a
+    deadline miss. ``switch_interval_s``: the interpreter's thread switch interval during the
+    run (``sys.setswitchinterval``; Python's 5 ms default lets one busy thread delay a tick by
+    that much). ``progress(t_ns from start)`` is called on the core thread about every 0.1 s.
     """
 
     def __init__(
@@ -138,6 +142,7 @@ class RealTimeRunner:
         stop: StopFlag | None = None,
         late_tolerance: float = 0.1,
         switch_interval_s: float | None = 0.001,
+        progress: Callable[[int], None] | None = None,
     ) -> None:
         agent.check()
         if not (isinstance(physics_period_ns, int) and physics_period_ns > 0):
@@ -157,6 +162,7 @@ class RealTimeRunner:
         self.flag = stop if stop is not None else StopFlag()
         self.late_tolerance = late_tolerance
         self.switch_interval_s = switch_interval_s
+        self.progress = progress
         self.lateness = Lateness()
         self._results: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._ran = False
@@ -353,6 +359,8 @@ class _Core:
         """Run until the end time (True) or a stop (False)."""
         flag, heap, results = self.r.flag, self.heap, self.results
         done = getattr(self.r.world, "done", None)
+        progress = self.r.progress
+        next_progress = self.base
         self.snapshot = getattr(self.r.world, "snapshot", None)
         while True:
             if flag.signum is not None:
@@ -360,6 +368,9 @@ class _Core:
             now = self.clock()
             if now >= self.end_ns:
                 return True
+            if progress is not None and now >= next_progress:
+                progress(now - self.base)
+                next_progress = now + 100_000_000
             while True:
                 try:
                     item = results.get_nowait()

@@ -116,7 +116,7 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
             except ValueError:
                 summary[k] = None
         summary["interrupted"] = summary_md.get("interrupted") == "true"
-        for k in ("refused", "faults"):
+        for k in ("refused", "faults", "deadline_misses", "dropped"):
             try:
                 summary[k] = json.loads(summary_md.get(k, "{}"))
             except json.JSONDecodeError:

@@ -16,6 +16,7 @@ import click
 from .._version import __version__
 from ..errors import BBSError
 from ..replay.whatif import WhatIfError
+from ..stop import Stopped
 
 
 class _Group(click.Group):
@@ -35,6 +36,9 @@ class _Group(click.Group):
         except BrokenPipeError:  # `bbs ... | head` is fine
             sys.stderr.close()
             return None
+        except Stopped as err:  # SIGINT, SIGTERM or SIGHUP where no log was being written
+            click.echo(f"\n{err}", err=True)
+            sys.exit(err.exit_status)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -52,6 +56,7 @@ def _register() -> None:
         cmd_record,
         cmd_replay,
         cmd_report,
+        cmd_run,
         cmd_view,
     )
 

@@ -47,15 +47,12 @@ MISSION_HEADER = ["policy", "buoys", "collisions", "docked", "finish s", "min cl
 def demo_cmd(out_dir: Path, seed: int | None) -> None:
     """Record the built-in boat scenario, replay it under every built-in policy, re-simulate
     it under each, report who steered, and write the .mcap and a Rerun .rrd."""
-    from analyzers.render import render
-    from analyzers.report import build_report
-    from analyzers.rerun_view import write_rrd
-    from recorders.reader import load
     from recorders.recorder import McapRecorder
 
-    from ..sim import build, load_scenario, simulate
+    from ..sim import build, load_scenario
+    from ..stop import stop_on_signals
     from .cmd_record import run_recorded
-    from .cmd_replay import replay_table, run_replay
+    from .cmd_run import exit_interrupted, stop_status
 
     t_start = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -66,8 +63,36 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
 
     click.secho("1. record", bold=True)
     setup = build(scenario, seed=seed)
-    with McapRecorder(mcap_path, geometry=setup.world.geometry()) as rec:
-        summary = run_recorded(setup, rec)
+    with stop_on_signals() as flag:
+        with McapRecorder(mcap_path, geometry=setup.world.geometry()) as rec:
+            try:
+                summary = run_recorded(setup, rec, stop=flag)
+            except KeyboardInterrupt as err:  # a second signal: the file is finished anyway
+                exit_interrupted(rec, mcap_path, stop_status(flag, err))
+        if flag.is_set():
+            exit_interrupted(rec, mcap_path, stop_status(flag))
+        # the log is whole: from here on a signal stops the demo at once (exit 128 + signum)
+        flag.raise_on_signal()
+        _rest(scenario, seed, summary, mcap_path, rrd_path, policies, t_start)
+
+
+def _rest(
+    scenario: Any,
+    seed: int | None,
+    summary: Any,
+    mcap_path: Path,
+    rrd_path: Path,
+    policies: list[str],
+    t_start: float,
+) -> None:
+    from analyzers.render import render
+    from analyzers.report import build_report
+    from analyzers.rerun_view import write_rrd
+    from recorders.reader import load
+
+    from ..sim import simulate
+    from .cmd_replay import replay_table, run_replay
+
     m = summary.mission
     used_seed = scenario.seed if seed is None else seed
     click.echo(

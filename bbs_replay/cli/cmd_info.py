@@ -59,6 +59,13 @@ def render_text(info: dict[str, Any]) -> str:
             f"counts: {c['votes']:,} votes, {c['outputs']:,} outputs, {c['readings']:,} "
             f"readings, {c['events']:,} events, {c['world']:,} world messages"
         )
+        summ = info.get("summary") or {}
+        for key, what in (("dropped", "dropped by the recorder"),
+                          ("deadline_misses", "deadline misses")):  # fmt: skip
+            counts = summ.get(key) or {}
+            if counts:
+                parts = ", ".join(f"{k} {v:,}" for k, v in sorted(counts.items()))
+                lines.append(f"{what}: {sum(counts.values()):,} ({parts})")
         lines.append("")
         rows = [
             [x["name"], x["kind"], _fmt_rate(x["rate_hz"]), str(x["messages"]),

@@ -1,4 +1,5 @@
-"""``bbs record -o run.mcap``: run a simulation and record it, with a progress bar."""
+"""``bbs record -o run.mcap``: run a simulation and record it, with a progress bar; with
+``--realtime``, against the wall clock (the world stepped in real time)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,8 @@ from typing import Any
 
 import click
 
-from ..errors import ConfigError
 from ..sinks import RunSummary
+from ..stop import StopFlag
 from ..timeutil import NS_PER_S
 from . import main
 
@@ -33,6 +34,11 @@ from . import main
     "--compression", type=click.Choice(["zstd", "lz4", "none"]), default="zstd",
     show_default=True, help="Chunk compression.",
 )  # fmt: skip
+@click.option(
+    "--realtime", is_flag=True,
+    help="Run against the wall clock (the world stepped in real time), recorded without "
+    "blocking the components.",
+)  # fmt: skip
 def record_cmd(
     output: Path,
     scenario: str,
@@ -40,45 +46,60 @@ def record_cmd(
     duration: float | None,
     policy: str | None,
     compression: str,
+    realtime: bool,
 ) -> None:
-    """Run a simulation and record every reading, vote, output and event to an MCAP log."""
+    """Run a simulation and record every reading, vote, output and event to an MCAP log.
+    Ctrl-C, SIGTERM and SIGHUP stop it with the log finished (exit status 130, 143, 129)."""
     from recorders.recorder import McapRecorder
+    from recorders.threaded import ThreadedRecorder
 
     from ..sim import build, load_scenario
+    from ..stop import stop_on_signals
+    from .cmd_run import (
+        check_output,
+        duration_ns_of,
+        exit_interrupted,
+        realtime_line,
+        record_realtime,
+        stop_status,
+    )
 
-    if duration is not None and not (duration > 0 and duration < 1e9):
-        raise ConfigError(f"--duration must be a number of seconds > 0, got {duration}")
-    if not output.parent.is_dir():
-        raise ConfigError(f"{output.parent}: no such directory for -o")
+    check_output(output)
     sc = load_scenario(scenario)
     setup = build(sc, seed=seed, policy=policy)
-    duration_ns = setup.duration_ns if duration is None else round(duration * NS_PER_S)
-    rec = McapRecorder(output, compression=compression, geometry=setup.world.geometry())
+    duration_ns = duration_ns_of(duration) or setup.duration_ns
+    rec: Any
+    if realtime:
+        rec = ThreadedRecorder(output, compression=compression, geometry=setup.world.geometry())
+    else:
+        rec = McapRecorder(output, compression=compression, geometry=setup.world.geometry())
     done = {"t": 0}
     bar: Any
-    with click.progressbar(
-        length=duration_ns, label=f"recording {output.name}", file=sys.stderr,
-        show_eta=True, item_show_func=lambda _x: None,
-    ) as bar:  # fmt: skip
+    with (
+        stop_on_signals() as flag,
+        click.progressbar(
+            length=duration_ns, label=f"recording {output.name}", file=sys.stderr,
+            show_eta=True, item_show_func=lambda _x: None,
+        ) as bar,
+    ):  # fmt: skip
 
         def progress(t_ns: int) -> None:
             bar.update(t_ns - done["t"])
             done["t"] = t_ns
 
         try:
-            summary = run_recorded(setup, rec, duration_ns, progress)
-        except KeyboardInterrupt:
-            c = rec.counts
-            end = rec.summary.end_ns if rec.summary is not None else rec.last_t_ns
-            t = (end - (rec.start_ns or 0)) / NS_PER_S
-            click.echo("", err=True)
-            click.echo(
-                f"interrupted at t={t:.2f} s; the log holds {c['votes']} votes, "
-                f"{c['outputs']} outputs, {c['readings']} readings and {c['events']} events "
-                f"and is finished: {output}",
-                err=True,
-            )
-            sys.exit(130)
+            if realtime:
+                summary = record_realtime(
+                    setup.agent, setup.world, rec, duration_ns, flag, seed=setup.seed,
+                    scenario=setup.scenario.text, physics_period_ns=setup.physics_period_ns,
+                    progress=progress,
+                )  # fmt: skip
+            else:
+                summary = run_recorded(setup, rec, duration_ns, progress, stop=flag)
+        except KeyboardInterrupt as err:  # a second signal: the file is finished all the same
+            exit_interrupted(rec, output, stop_status(flag, err))
+        if flag.is_set():
+            exit_interrupted(rec, output, stop_status(flag))
         bar.update(duration_ns - done["t"])
     m = summary.mission
     mission = (
@@ -87,17 +108,23 @@ def record_cmd(
         if m
         else ""
     )
+    length = summary.end_ns - (rec.start_ns or 0)
     click.echo(
-        f"recorded {summary.end_ns / NS_PER_S:.2f} s to {output}: {summary.votes} votes, "
+        f"recorded {length / NS_PER_S:.2f} s to {output}: {summary.votes} votes, "
         f"{summary.outputs} outputs, {summary.readings} readings, {summary.events} events"
-        f"{mission}"
+        f"{mission}{realtime_line(summary) if realtime else ''}"
     )
 
 
 def run_recorded(
-    setup: Any, rec: Any, duration_ns: int | None = None, progress: Any = None
+    setup: Any,
+    rec: Any,
+    duration_ns: int | None = None,
+    progress: Any = None,
+    stop: StopFlag | None = None,
 ) -> RunSummary:
-    """Run a simulation ``setup`` (``bbs_replay.sim.build``) with ``rec`` as its sink."""
+    """Run a simulation ``setup`` (``bbs_replay.sim.build``) with ``rec`` as its sink;
+    ``stop`` ends it early (see ``bbs_replay.stop``)."""
     return setup.agent.run(  # type: ignore[no-any-return]
         setup.duration_ns if duration_ns is None else duration_ns,
         seed=setup.seed,
@@ -106,4 +133,5 @@ def run_recorded(
         physics_period_ns=setup.physics_period_ns,
         scenario=setup.scenario.text,
         progress=progress,
+        stop=stop,
     )

@@ -94,7 +94,7 @@ def get_policy(spec: str) -> Policy:
     if ":" in spec:
         mod_name, _, attr = spec.rpartition(":")
         try:
-            module = _import_user_module(mod_name)
+            module = import_user_module(mod_name)
         except BaseException as err:  # a module that raises SystemExit must not end a command
             if isinstance(err, KeyboardInterrupt):
                 raise
@@ -172,16 +172,17 @@ def _param_value(policy: str, p: Param, raw: str) -> float | int:
     return value
 
 
-def _import_user_module(mod_name: str) -> ModuleType:
+def import_user_module(mod_name: str) -> ModuleType:
     """Import the module of a user's ``module:function``: a path to a ``.py`` file is loaded
     from that file; a dotted name is looked up in the current directory first, then on
     ``sys.path`` (so ``--policy mypolicies:loudest`` finds ``./mypolicies.py`` whatever
-    directory the ``bbs`` script lives in)."""
+    directory the ``bbs`` script lives in). Also used by ``bbs run MODULE:FACTORY``. Call it
+    with a name the user gave, never with one read from a log."""
     if mod_name.endswith(".py") or os.sep in mod_name:
         path = Path(mod_name)
         if not path.is_file():
             raise FileNotFoundError(f"no file {mod_name}")
-        name = f"bbs_user_policy_{path.stem}"
+        name = f"bbs_user_module_{path.stem}"
         spec = importlib.util.spec_from_file_location(name, path)
         if spec is None or spec.loader is None:
             raise ImportError(f"{mod_name} is not a Python module")
