@@ -113,8 +113,7 @@ def load_factory(spec: str) -> tuple[Agent, Any]:
         made, world = made
     if not isinstance(made, Agent):
         raise ConfigError(
-            f"{spec}: the factory must return an Agent or (Agent, world), "
-            f"got {type(made).__name__}"
+            f"{spec}: the factory must return an Agent or (Agent, world), got {type(made).__name__}"
         )
     return made, world
 
