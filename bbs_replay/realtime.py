@@ -22,7 +22,8 @@ counted in a tick arrived before it and one that did not arrived after it, the l
 of design §2 evaluated on the logged times gives the live sets the effector used, and the log
 replays bit-exact under its own policy like a simulated one.
 
-**Deadlines.** Activation ``n`` of a component is due at ``start + phase_ns + n * period_ns``
+**Deadlines.** Activation ``n`` of a component is due at ``t0 + phase_ns + n * period_ns``
+(``t0``: when the sinks have started and the workers run, a few ms after ``start_ns``)
 (``jitter_ns`` is ignored: the clock brings its own). A sensor or behavior still busy with its
 previous activation misses the next one (skipped); an effector tick that fires more than
 ``late_tolerance * period_ns`` after it was due is late; an effector whose ``apply`` is still
@@ -236,6 +237,7 @@ class _Core:
         self.base = self.state.base
         self.end_ns = self.base + duration_ns if duration_ns is not None else 2**62
         self.last = self.base - 1
+        self.sched0 = self.base  # the schedule's origin: set once the workers run
         self.results = runner._results
         self.heap: list[tuple[int, int, int, int, Any]] = []
         self.counter = 0
@@ -266,14 +268,14 @@ class _Core:
         heapq.heappush(self.heap, (t, cls, key, self.counter, payload))
 
     def due(self, c: Component, n: int) -> int:
-        return self.base + c.phase_ns + n * c.period_ns
+        return self.sched0 + c.phase_ns + n * c.period_ns
 
     def push_next(self, c: Component, cls: int, key: int, n: int, now: int) -> None:
         """Schedule activation ``n``, or the first one still ahead if ``n`` is already past
         (each activation passed over is a missed deadline)."""
         t = self.due(c, n)
         if t <= now:
-            m = (now - self.base - c.phase_ns) // c.period_ns + 1
+            m = (now - self.sched0 - c.phase_ns) // c.period_ns + 1
             self.miss(c.name, now - t, f"{m - n} activation(s) passed over, the core was late")
             self.state.summary.deadline_misses[c.name] += m - n - 1
             n, t = m, self.due(c, m)
@@ -313,10 +315,13 @@ class _Core:
             state.begin()
             for w in self.workers.values():
                 w.thread.start()
+            # activations count from here, after the sinks opened their files and the
+            # threads started, so that the first ones are not late by that much
+            self.sched0 = self.clock()
             for t, action, name in r.schedule:
-                self.push(self.base + t, _CONTROL, 0, (action == "enable", name))
+                self.push(self.sched0 + t, _CONTROL, 0, (action == "enable", name))
             if world is not None:
-                self.push(self.base, _WORLD, 0, 0)
+                self.push(self.sched0, _WORLD, 0, 0)
             for cls, comps in (
                 (_SENSOR, self.sensors),
                 (_BEHAVIOR, self.behaviors),

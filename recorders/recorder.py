@@ -79,9 +79,9 @@ class McapRecorder(BaseSink):
     ``geometry`` is the world's static description (``world.geometry()``), recorded in the
     ``bbs.world`` metadata and, through the world's codec, as its static scene. ``world``
     names the codec (``bbs_replay.worlds``) that encodes the world's snapshots, or is one.
-    The file is opened at
-    ``start`` and finished at ``finish``, which the runtime always calls, also after an
-    error or Ctrl-C; as a context manager the recorder also finishes the file on exit.
+    The file is opened at ``start`` and finished at ``finish``, which the runtime always
+    calls, also after an error or Ctrl-C; as a context manager the recorder also finishes the
+    file on exit. For a real-time run, wrap it in ``recorders.threaded.ThreadedRecorder``.
     """
 
     def __init__(

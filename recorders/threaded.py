@@ -26,9 +26,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any
 
+from bbs_replay.agent import Agent, World
 from bbs_replay.errors import ConfigError
+from bbs_replay.realtime import RealTimeRunner
 from bbs_replay.records import EffectorOutput, Event, EventKind, Reading
 from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
+from bbs_replay.stop import stop_on_signals
 from bbs_replay.vote import Vote
 
 from .recorder import McapRecorder
@@ -197,4 +200,27 @@ class ThreadedRecorder(BaseSink):
         return self.recorder.start_ns
 
 
-__all__ = ["KINDS", "ThreadedRecorder"]
+def record_realtime(
+    agent: Agent,
+    path: str | Path,
+    duration_ns: int | None = None,
+    *,
+    world: World | None = None,
+    seed: int = 0,
+    **recorder_options: Any,
+) -> RunSummary:
+    """Run ``agent`` in real time (``bbs_replay.realtime``) for ``duration_ns`` (``None``:
+    until Ctrl-C, SIGTERM or SIGHUP) and record it to ``path`` without blocking. A signal
+    ends the run cleanly, with a whole file (``summary.interrupted`` true); from the main
+    thread only (elsewhere, stop it with a ``RealTimeRunner``)."""
+    geometry = getattr(world, "geometry", None)
+    if geometry is not None and "geometry" not in recorder_options:
+        recorder_options["geometry"] = geometry()
+    rec = ThreadedRecorder(path, **recorder_options)
+    with stop_on_signals() as flag:
+        return RealTimeRunner(agent, sinks=[rec], world=world, seed=seed, stop=flag).run(
+            duration_ns
+        )
+
+
+__all__ = ["KINDS", "ThreadedRecorder", "record_realtime"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -62,3 +63,24 @@ def test_the_readme_command_tour_runs_as_written(
         assert res.exit_code == 0, (args, res.output, res.stderr)
     assert (tmp_path / "run.mcap").exists() and (tmp_path / "run.rrd").exists()
     assert (tmp_path / "ticks.parquet").exists()
+
+
+def test_the_readme_real_time_lines_record_the_tour_agent(tmp_path: Path) -> None:
+    """The two lines of "Your own robot, in real time", after the tour (1 s instead of 10)."""
+    blocks = python_blocks()
+    rt = next(b for b in blocks if "record_realtime" in b)
+    assert len(rt.strip().splitlines()) == 2 and "seconds(10)" in rt
+    script = tmp_path / "rt.py"
+    script.write_text(blocks[0] + rt.replace("seconds(10)", "seconds(1)") + textwrap.dedent(
+        """
+        from recorders.reader import load
+        log = load("robot.mcap")
+        assert not log.recovered and log.config.clock == "wall" and log.outputs.height >= 5
+        print("ok")
+        """
+    ))  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, check=False, cwd=tmp_path
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().endswith("ok")
