@@ -27,8 +27,9 @@ import polars as pl
 import rerun as rr
 import rerun.blueprint as rrb
 
+from bbs_replay.logcut import Selection, cut
 from bbs_replay.records import Mode
-from bbs_replay.replay import prepare, replay_log
+from bbs_replay.replay import Replayed, prepare, replay_log
 from bbs_replay.runlog import RunLog
 
 TIMELINE = "time"
@@ -102,11 +103,10 @@ def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
         rrb.TextLogView(name="events", origin="/behaviors/events"),
         rrb.TimeSeriesView(name="sensors", origin="/sensors"),
     ]
-    has_map = log.geometry is not None or log.boat is not None
     rows: list[Any] = []
-    if has_map:  # the canal is long and narrow: a full-width strip on top
+    if has_map(log):  # the canal is long and narrow: a full-width strip on top
         rows.append(rrb.Spatial2DView(name="canal", origin="/map"))
-    shares = [1.0] if has_map else []
+    shares = [1.0] if has_map(log) else []
     if plots:  # a log from elsewhere may have no effector
         rows.append(rrb.Horizontal(*plots) if len(plots) > 1 else plots[0])
         shares.append(2.0)
@@ -125,10 +125,22 @@ def write_rrd(
     policies: Sequence[str] = (),
     spawn: bool = False,
     application_id: str = "bbs-replay",
+    window: tuple[int | None, int | None] = (None, None),
 ) -> list[str]:
     """Write ``log`` as a Rerun recording at ``path`` (and open a viewer with ``spawn``).
-    ``policies`` adds each one's re-fused output beside the live one. Returns the entity
-    paths written."""
+    ``policies`` adds each one's re-fused output beside the live one. ``window`` (absolute
+    log times ``[start, end)``) keeps only that part of the run; the re-fused outputs are
+    those of the whole log, as ``bbs replay --start/--end`` compares them. Returns the
+    entity paths written."""
+    replays: dict[str, dict[str, Replayed]] = {}
+    if policies:
+        prepared = prepare(log)
+        replays = {p: replay_log(log, p, prepared=prepared) for p in policies}
+    if window != (None, None):
+        replays = {
+            p: {e: r.window(*window) for e, r in reps.items()} for p, reps in replays.items()
+        }
+        log = cut(log, Selection(*window), carry=False).log
     rec = rr.RecordingStream(application_id, recording_id=None, send_properties=True)
     # only the run's own timeline: no wall-clock log_time / log_tick beside it
     rec.set_log_time_enabled(False)
@@ -139,7 +151,7 @@ def write_rrd(
         rec.spawn(default_blueprint=bp, connect=False)
     paths: list[str] = []
     _map(rec, log, paths)
-    _effectors(rec, log, policies, paths)
+    _effectors(rec, log, replays, paths)
     _behaviors(rec, log, paths)
     _sensors(rec, log, paths)
     rec.flush()
@@ -274,14 +286,13 @@ def _buoys_passed(
 
 
 def _effectors(
-    rec: rr.RecordingStream, log: RunLog, policies: Sequence[str], paths: list[str]
+    rec: rr.RecordingStream,
+    log: RunLog,
+    replays: dict[str, dict[str, Replayed]],
+    paths: list[str],
 ) -> None:
     outputs = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
     votes = dict(log.votes.partition_by(["effector", "behavior"], as_dict=True).items())
-    replays: dict[str, dict[str, Any]] = {}
-    if policies:
-        prepared = prepare(log)
-        replays = {p: replay_log(log, p, prepared=prepared) for p in policies}
     behaviors = sorted({b for (_, b) in votes})
     color = {b: _PALETTE[i % len(_PALETTE)] for i, b in enumerate(behaviors)}
     mode_code = {m.name: int(m) for m in Mode}
@@ -377,13 +388,23 @@ def _sensors(rec: rr.RecordingStream, log: RunLog, paths: list[str]) -> None:
             _send(rec, log, f"sensors/{s}/{col}", t, rr.Scalars.columns(scalars=x), paths)
 
 
-def describe_layout() -> str:
-    """One paragraph for the command's output."""
+def has_map(log: RunLog) -> bool:
+    """Whether the log holds a world to draw (static geometry or the boat's track)."""
+    return log.geometry is not None or (log.boat is not None and log.boat.height > 0)
+
+
+def describe_layout(log: RunLog | None = None) -> str:
+    """One paragraph for the command's output, for this ``log``'s layout."""
+    tail = (
+        "per effector the votes (points) and the fused output (line); bottom: tabs for "
+        "fusion mode, priorities, behaviors on/off, events and sensors"
+    )
+    if log is not None and not has_map(log):
+        return f"no map (the log holds no world ground truth); top: {tail}"
     return (
         "top: the canal map (banks, buoys, rocks, dock, the boat's track and pose); "
-        "middle: per effector the votes (points) and the fused output (line); bottom: "
-        "tabs for fusion mode, priorities, behaviors on/off, events and sensors"
+        f"middle: {tail}"
     )
 
 
-__all__ = ["TIMELINE", "blueprint", "describe_layout", "write_rrd"]
+__all__ = ["TIMELINE", "blueprint", "describe_layout", "has_map", "write_rrd"]

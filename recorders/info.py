@@ -149,6 +149,7 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
             "rate_hz": 1e9 / period if period else None,
             "messages": n,
             "measured_rate_hz": n / run_s if run_s > 0 else None,  # over the run, as documented
+            **_details(c),
         })  # fmt: skip
 
     def count(prefix: str) -> int:
@@ -179,6 +180,16 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
         "components": components,
         "mission": mission_out,
     }
+
+
+def _details(c: SensorSpec | BehaviorSpec | EffectorSpec) -> dict[str, Any]:
+    """What the reader took from the agent JSON, per kind: how the log was read."""
+    if isinstance(c, EffectorSpec):
+        return {"lo": c.lo, "hi": c.hi, "idle": {"rule": c.idle.rule, "value": c.idle.value}}
+    if isinstance(c, BehaviorSpec):
+        return {"latency_ns": c.latency_ns, "on_fault": c.on_fault, "enabled": c.enabled,
+                "sensors": list(c.sensors)}  # fmt: skip
+    return {"fields": dict(c.fields)}
 
 
 def _last_message(s: Scan, topic: str) -> Any:

@@ -80,6 +80,8 @@ class McapRecorder(BaseSink):
     The file is opened at
     ``start`` and finished at ``finish``, which the runtime always calls, also after an
     error or Ctrl-C; as a context manager the recorder also finishes the file on exit.
+    ``metadata`` adds metadata records of its own (name to string values), written after
+    ``bbs.run`` (``bbs filter`` writes ``bbs.filter`` so).
     """
 
     def __init__(
@@ -91,6 +93,7 @@ class McapRecorder(BaseSink):
         geometry: Mapping[str, Any] | None = None,
         flush_interval_s: float = 1.0,
         world: str | WorldCodec = DEFAULT_WORLD,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
         if compression not in ("zstd", "lz4", "none"):
             raise ConfigError(f"compression must be zstd, lz4 or none, got {compression!r}")
@@ -103,6 +106,7 @@ class McapRecorder(BaseSink):
         self.flush_interval_s = flush_interval_s
         self.world_codec = get_world(world) if isinstance(world, str) else world
         self._world_enc: WorldEncoder | None = None
+        self.metadata = {k: dict(v) for k, v in (metadata or {}).items()}
         self._stream: IO[bytes] | None = None
         self._owns_stream = False
         self._w: ChunkedWriter | None = None
@@ -175,6 +179,8 @@ class McapRecorder(BaseSink):
 
         self._w.start(profile=PROFILE, library=f"bbs-replay {__version__}")
         self._w.add_metadata("bbs.run", RunConfig.from_run_info(run).to_metadata())
+        for name, values in self.metadata.items():
+            self._w.add_metadata(name, values)
         self.last_t_ns = run.start_ns
         if self.geometry is not None:
             self._w.add_metadata("bbs.world", {"geometry": _dumps(self.geometry)})

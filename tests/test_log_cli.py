@@ -131,11 +131,11 @@ def test_record_writes_a_log_that_info_reads(tmp_path: Path) -> None:
     data = json.loads(run("info", str(out), "--format", "json").output)
     assert data["mission"]["buoys_total"] == log.mission["buoys_total"]
     assert isinstance(data["mission"]["docked"], bool)
-    bad = run("record", "-o", str(out), "--policy", "no_such_policy")
+    bad = run("record", "-o", str(out), "--force", "--policy", "no_such_policy")
     one_clear_line(bad)
     assert "no_such_policy" in bad.output
     one_clear_line(run("record", "-o", str(tmp_path / "nodir" / "x.mcap")))
-    one_clear_line(run("record", "-o", str(out), "--scenario", "nope"))
+    one_clear_line(run("record", "-o", str(out), "--force", "--scenario", "nope"))
 
 
 def test_record_interrupted_finishes_the_file_and_exits_130(

@@ -46,8 +46,11 @@ def main() -> None:
 def _register() -> None:
     # Each command lives in its own module; importing it adds it to ``main``.
     from . import (  # noqa: F401
+        cmd_cat,
         cmd_demo,
+        cmd_filter,
         cmd_info,
+        cmd_merge,
         cmd_policies,
         cmd_record,
         cmd_replay,

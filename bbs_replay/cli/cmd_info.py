@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 from pathlib import Path
 from typing import Any
 
 import click
 
 from . import main
-from .output import dump_json, format_option, output_option, text_table
+from .output import dump_json, emit_text, format_option, output_option, text_table
 
 
 def _fmt_rate(r: float | None) -> str:
@@ -25,6 +27,46 @@ def _mission_line(m: dict[str, Any]) -> str:
     if m.get("docked") is not None:
         parts.append("docked" if m["docked"] else "not docked")
     return ", ".join(parts) if parts else "none recorded"
+
+
+def _num(x: float) -> str:
+    return f"{x:g}"
+
+
+def details(c: dict[str, Any]) -> str:
+    """A component's configuration in a few words: an effector's range and idle rule, a
+    behavior's latency, fault rule and start state, a sensor's fields."""
+    if c["kind"] == "effector":
+        lo = "-inf" if c["lo"] is None or c["lo"] == float("-inf") else _num(c["lo"])
+        hi = "inf" if c["hi"] is None or c["hi"] == float("inf") else _num(c["hi"])
+        idle = c["idle"]
+        rule = f"hold (initially {_num(idle['value'])})" if idle["rule"] == "hold" else (
+            f"fixed {_num(idle['value'])}")  # fmt: skip
+        return f"range [{lo}, {hi}], idle: {rule}"
+    if c["kind"] == "behavior":
+        text = f"latency {c['latency_ns'] / 1e6:g} ms, on fault: {c['on_fault']}"
+        return text + ("" if c["enabled"] else ", off at start")
+    fields = ", ".join(c.get("fields", {}))
+    return f"fields: {fields[:60] + '...' if len(fields) > 60 else fields}"
+
+
+def render_metadata(path: str, records: dict[str, dict[str, str]]) -> str:
+    """The metadata records as written: JSON values indented, multi-line values (the
+    scenario) verbatim."""
+    lines = [f"{path}: {len(records)} metadata records"]
+    for name, values in records.items():
+        lines += ["", f"== {name}"]
+        for k, v in values.items():
+            text = v
+            if v[:1] in "{[":
+                with contextlib.suppress(json.JSONDecodeError):
+                    text = json.dumps(json.loads(v), indent=2)
+            if "\n" in text:
+                lines.append(f"{k}:")
+                lines += ["    " + ln if ln else "" for ln in text.splitlines()]
+            else:
+                lines.append(f"{k}: {text}")
+    return "\n".join(lines)
 
 
 def render_text(info: dict[str, Any]) -> str:
@@ -62,10 +104,11 @@ def render_text(info: dict[str, Any]) -> str:
         lines.append("")
         rows = [
             [x["name"], x["kind"], _fmt_rate(x["rate_hz"]), str(x["messages"]),
-             _fmt_rate(x["measured_rate_hz"])]
+             _fmt_rate(x["measured_rate_hz"]), details(x)]
             for x in info["components"]
         ]  # fmt: skip
-        lines.append(text_table(rows, ["component", "kind", "rate_hz", "messages", "msg/s"]))
+        lines.append(text_table(rows, ["component", "kind", "rate_hz", "messages", "msg/s",
+                                       "configuration"]))  # fmt: skip
     lines.append("")
     rows = [
         [t["topic"], t["schema"], str(t["messages"]), _fmt_rate(t["rate_hz"])]
@@ -77,21 +120,31 @@ def render_text(info: dict[str, Any]) -> str:
 
 @main.command("info")
 @click.argument("log", type=click.Path(path_type=Path))
+@click.option(
+    "--metadata", "show_metadata", is_flag=True, default=False,
+    help="Print the metadata records as written instead (the agent, the scenario, ...).",
+)  # fmt: skip
 @format_option(("text", "json"))
 @output_option()
-def info_cmd(log: Path, fmt: str, output: Path | None) -> None:
-    """What a log holds: duration, topics with counts and rates, components, policy, mission,
-    whole or recovered. Any MCAP file gets a generic summary."""
+def info_cmd(log: Path, show_metadata: bool, fmt: str, output: Path | None) -> None:
+    """What a log holds: duration, topics with counts and rates, components with their
+    configuration (effector ranges and idle rules, behavior latencies and fault rules),
+    policy, mission, whole or recovered. Any MCAP file gets a generic summary."""
     from recorders.info import summarize_run
 
+    if show_metadata:
+        from recorders.logtools import metadata_records
+
+        records = metadata_records(log)
+        if fmt == "json":
+            dump_json({"path": str(log), "records": records}, output)
+        else:
+            emit_text(render_metadata(str(log), records), output)
+        return
     info = summarize_run(log)
     if fmt == "json":
         dump_json(info, output)
     else:
-        text = render_text(info)
-        if output is None:
-            click.echo(text)
-        else:
-            output.write_text(text + "\n")
+        emit_text(render_text(info), output)
     if info["recovered"]:
         click.echo(f"note: {log} is a recovered log: {info['recovery_note']}", err=True)

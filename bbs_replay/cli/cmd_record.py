@@ -12,21 +12,21 @@ from ..errors import ConfigError
 from ..sinks import RunSummary
 from ..timeutil import NS_PER_S
 from . import main
+from .output import STDOUT, log_output_options, log_target
+from .params import Duration
 
 
 @main.command("record")
-@click.option(
-    "-o", "--output", "output", required=True,
-    type=click.Path(dir_okay=False, path_type=Path), help="The .mcap file to write.",
-)  # fmt: skip
+@log_output_options
 @click.option(
     "--scenario", default="default", show_default=True,
     help="A built-in scenario name or a scenario .toml file.",
 )  # fmt: skip
 @click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
 @click.option(
-    "--duration", type=float, default=None, metavar="S",
-    help="Simulated seconds (default: the scenario's; the run also ends soon after docking).",
+    "--duration", type=Duration(minimum=1), default=None,
+    help="Simulated time, e.g. 60s, 1.5min; a bare number is seconds (default: the "
+    "scenario's; the run also ends soon after docking).",
 )  # fmt: skip
 @click.option("--policy", default=None, help="Fusion policy (default: the scenario's).")
 @click.option(
@@ -35,9 +35,10 @@ from . import main
 )  # fmt: skip
 def record_cmd(
     output: Path,
+    force: bool,
     scenario: str,
     seed: int | None,
-    duration: float | None,
+    duration: int | None,
     policy: str | None,
     compression: str,
 ) -> None:
@@ -46,14 +47,13 @@ def record_cmd(
 
     from ..sim import build, load_scenario
 
-    if duration is not None and not (duration > 0 and duration < 1e9):
-        raise ConfigError(f"--duration must be a number of seconds > 0, got {duration}")
-    if not output.parent.is_dir():
-        raise ConfigError(f"{output.parent}: no such directory for -o")
+    if duration is not None and duration >= 10**9 * NS_PER_S:
+        raise ConfigError(f"--duration must be under 1e9 s, got {duration / NS_PER_S:g} s")
+    target = log_target(output, force)
     sc = load_scenario(scenario)
     setup = build(sc, seed=seed, policy=policy)
-    duration_ns = setup.duration_ns if duration is None else round(duration * NS_PER_S)
-    rec = McapRecorder(output, compression=compression, geometry=setup.world.geometry())
+    duration_ns = setup.duration_ns if duration is None else duration
+    rec = McapRecorder(target, compression=compression, geometry=setup.world.geometry())
     done = {"t": 0}
     bar: Any
     with click.progressbar(
@@ -90,7 +90,8 @@ def record_cmd(
     click.echo(
         f"recorded {summary.end_ns / NS_PER_S:.2f} s to {output}: {summary.votes} votes, "
         f"{summary.outputs} outputs, {summary.readings} readings, {summary.events} events"
-        f"{mission}"
+        f"{mission}",
+        err=output == STDOUT,  # the log itself is on stdout
     )
 
 

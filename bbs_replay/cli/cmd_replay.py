@@ -16,24 +16,37 @@ from ..runlog import RunLog
 from ..timeutil import to_seconds
 from . import main
 from .output import check_parent, dump_json, format_option, output_option, text_table, write_table
-from .params import build_what_if, trust_option, what_if_options
+from .params import build_what_if, resolve_window, trust_option, what_if_options, window_options
 
 
 def run_replay(
-    log: RunLog, policies: list[Policy], what_if: WhatIf, effectors: list[str] | None,
+    log: RunLog,
+    policies: list[Policy],
+    what_if: WhatIf,
+    effectors: list[str] | None,
     engine: Any,
+    window: tuple[int | None, int | None] = (None, None),
 ) -> tuple[list[dict[str, Any]], list[pl.DataFrame]]:
-    """Compare rows and per-tick series, one per (effector, policy)."""
+    """Compare rows and per-tick series, one per (effector, policy). With a ``window``
+    (absolute log times ``[start, end)``) the whole log is re-fused, so that everything
+    before the window counts as it did, and only the window's ticks are compared."""
+    start, end = window
     rows: list[dict[str, Any]] = []
     frames: list[pl.DataFrame] = []
-    outputs = {k[0]: df for k, df in log.outputs.partition_by("effector", as_dict=True).items()}
+    live_outputs = log.outputs
+    if start is not None:
+        live_outputs = live_outputs.filter(pl.col("t_ns") >= start)
+    if end is not None:
+        live_outputs = live_outputs.filter(pl.col("t_ns") < end)
+    outputs = {k[0]: df for k, df in live_outputs.partition_by("effector", as_dict=True).items()}
     # rows carry each policy's own name
     resolved = list({p.name: p for p in policies}.values())
     order = {p.name: i for i, p in enumerate(resolved)}
     prepared = prepare(log, what_if, effectors)
     for pol in resolved:
         replayed = replay_log(log, pol, engine=engine, prepared=prepared)
-        for eff, rep in replayed.items():
+        for eff, full in replayed.items():
+            rep = full if window == (None, None) else full.window(start, end)
             live = outputs.get(eff, log.outputs.clear())
             rows.append(compare(live, rep))
             frames.append(series(live, rep))
@@ -54,6 +67,7 @@ def run_replay(
 @click.option(
     "--effector", "effectors", multiple=True, metavar="E", help="Only these effectors (repeatable)."
 )
+@window_options
 @what_if_options
 @trust_option
 @click.option(
@@ -76,6 +90,8 @@ def replay_cmd(
     log_path: Path,
     policies: tuple[str, ...],
     effectors: tuple[str, ...],
+    start: int | None,
+    end: int | None,
     series_path: Path | None,
     engine: str,
     fmt: str,
@@ -95,7 +111,8 @@ def replay_cmd(
     # the user's names may be module:function; the log's own name is data (design §5)
     pols = ([get_policy(p) for p in dict.fromkeys(policies)] if policies
             else [logged_policy(log.config.policy, trust=trust_log_policy)])  # fmt: skip
-    rows, frames = run_replay(log, pols, what_if, list(effectors) or None, engine)
+    window = resolve_window(log, start, end)
+    rows, frames = run_replay(log, pols, what_if, list(effectors) or None, engine, window)
     if series_path is not None:
         _write_series(pl.concat(frames, how="vertical") if frames else pl.DataFrame(),
                       series_path)  # fmt: skip
@@ -116,10 +133,12 @@ def replay_cmd(
             "note": OPEN_LOOP_NOTE,
             "what_if": what_if.describe(),
             "recovered": log.recovered,
+            "window": None if window == (None, None) else {
+                "start_ns": window[0], "end_ns": window[1]},
             "rows": rows,
         }, output)  # fmt: skip
     elif fmt == "text":
-        click.echo(render_text(str(log_path), log.config.policy, what_if, rows), nl=False)
+        click.echo(render_text(str(log_path), log.config.policy, what_if, rows, window), nl=False)
     else:
         flat = []
         for r in rows:
@@ -139,8 +158,21 @@ def _write_series(df: pl.DataFrame, path: Path) -> None:
         raise BBSError(f"--series {path}: the file name must end in .csv or .parquet")
 
 
-def render_text(path: str, live_policy: str, what_if: WhatIf, rows: list[dict[str, Any]]) -> str:
+def render_text(
+    path: str,
+    live_policy: str,
+    what_if: WhatIf,
+    rows: list[dict[str, Any]],
+    window: tuple[int | None, int | None] = (None, None),
+) -> str:
     lines = [f"replay of {path} (live policy: {live_policy})"]
+    if window != (None, None):
+        a, b = window
+        lines.append(
+            f"window: [{'start' if a is None else f'{to_seconds(a):g} s'}, "
+            f"{'end' if b is None else f'{to_seconds(b):g} s'}) of the log's clock; the "
+            "whole log is re-fused, the window's ticks compared"
+        )
     if not what_if.is_empty():
         lines.append("what-if: " + "; ".join(what_if.describe()))
     lines += ["", replay_table(rows), ""]

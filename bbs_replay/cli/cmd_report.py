@@ -7,16 +7,13 @@ from pathlib import Path
 import click
 
 from . import main
-from .output import dump_json, format_option, output_option, write_table
-from .params import parse_duration_ns, trust_option
+from .output import dump_json, emit_text, format_option, output_option, write_table
+from .params import trust_option, window_options
 
 
 @main.command("report")
 @click.argument("log_path", metavar="LOG.mcap", type=click.Path(path_type=Path))
-@click.option("--start", "start", metavar="S", default=None,
-              help="Window start, from the log's start (e.g. 30, 30s, 1.5min).")  # fmt: skip
-@click.option("--end", "end", metavar="S", default=None,
-              help="Window end (exclusive), from the log's start.")  # fmt: skip
+@window_options
 @click.option(
     "--policy",
     "policies",
@@ -33,8 +30,8 @@ from .params import parse_duration_ns, trust_option
 @trust_option
 def report_cmd(
     log_path: Path,
-    start: str | None,
-    end: str | None,
+    start: int | None,
+    end: int | None,
     policies: tuple[str, ...],
     effectors: tuple[str, ...],
     no_shapley: bool,
@@ -54,17 +51,15 @@ def report_cmd(
     from analyzers.report import build_report
     from recorders.reader import load
 
-    start_off = None if start is None else parse_duration_ns(start, what="--start")
-    end_off = None if end is None else parse_duration_ns(end, what="--end")
     if fmt == "parquet" and output is None:
-        raise click.UsageError("--format parquet needs -o FILE")
+        raise click.UsageError("--format parquet needs -o FILE (or -o - for standard output)")
     log = load(log_path)
     t0 = int(log.start_ns)
     rep = build_report(
         log,
         policies=list(policies),
-        start_ns=None if start_off is None else t0 + start_off,
-        end_ns=None if end_off is None else t0 + end_off,
+        start_ns=None if start is None else t0 + start,
+        end_ns=None if end is None else t0 + end,
         effectors=list(dict.fromkeys(effectors)) or None,
         shapley=not no_shapley,
         trust_log_policy=trust_log_policy,
@@ -75,10 +70,6 @@ def report_cmd(
     if fmt == "json":
         dump_json(rep, output)
     elif fmt in ("text", "markdown"):
-        text = render(rep, markdown=fmt == "markdown")
-        if output is None:
-            click.echo(text, nl=False)
-        else:
-            output.write_text(text)
+        emit_text(render(rep, markdown=fmt == "markdown"), output)
     else:
         write_table(rep["rows"], fmt, output)

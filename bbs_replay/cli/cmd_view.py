@@ -10,6 +10,7 @@ import click
 from ..errors import BBSError
 from . import main
 from .output import check_parent
+from .params import resolve_window, window_options
 
 
 @main.command("view")
@@ -28,8 +29,16 @@ from .output import check_parent
     metavar="P",
     help="Overlay the output re-fused under P (repeatable).",
 )
+@window_options
 @click.option("--spawn", is_flag=True, help="Also open a Rerun viewer (needs a display).")
-def view_cmd(log_path: Path, output: Path | None, policies: tuple[str, ...], spawn: bool) -> None:
+def view_cmd(
+    log_path: Path,
+    output: Path | None,
+    policies: tuple[str, ...],
+    start: int | None,
+    end: int | None,
+    spawn: bool,
+) -> None:
     """Write LOG.mcap as a Rerun recording: the canal map, votes and fused outputs per
     effector, fusion modes, behavior events and sensors."""
     from analyzers.rerun_view import describe_layout, write_rrd
@@ -49,8 +58,9 @@ def view_cmd(log_path: Path, output: Path | None, policies: tuple[str, ...], spa
     if log.recovered:
         click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
     t0 = time.perf_counter()
-    paths = write_rrd(log, out, policies=policies, spawn=spawn)
+    window = resolve_window(log, start, end)
+    paths = write_rrd(log, out, policies=policies, spawn=spawn, window=window)
     t_write = time.perf_counter() - t0
     click.echo(f"wrote {out} ({len(paths)} entities; load {t_load:.2f} s, write {t_write:.2f} s)")
-    click.echo(f"layout: {describe_layout()}")
+    click.echo(f"layout: {describe_layout(log)}")
     click.echo(f"open it with: rerun {out}")

@@ -6,12 +6,13 @@ Every table-printing command takes ``--format``; JSON keys are documented in
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import click
 
@@ -31,21 +32,75 @@ def format_option(choices: Sequence[str] = FORMATS_TABLE) -> Callable[[Any], Any
     )
 
 
+#: ``-o -``: standard output
+STDOUT = Path("-")
+
+
+def is_stdout(path: Path | None) -> bool:
+    return path is None or path == STDOUT
+
+
 def output_option() -> Callable[[Any], Any]:
     return click.option(
         "-o",
         "--output",
         "output",
-        type=click.Path(dir_okay=False, path_type=Path),
+        type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
         default=None,
-        help="Write to this file instead of stdout (required for parquet).",
+        help="Write to this file instead of stdout (required for parquet; - is stdout).",
     )
+
+
+def log_output_options(fn: Any) -> Any:
+    """``-o FILE`` for a command that writes a log (``-`` is standard output, not a terminal)
+    and ``--force`` to overwrite an existing file; :func:`log_target` checks them."""
+    fn = click.option(
+        "--force", is_flag=True, default=False, help="Overwrite the -o file if it exists."
+    )(fn)
+    return click.option(
+        "-o", "--output", "output", required=True,
+        type=click.Path(dir_okay=False, allow_dash=True, path_type=Path),
+        help="The .mcap file to write (- for standard output).",
+    )(fn)  # fmt: skip
+
+
+def log_target(path: Path, force: bool) -> Path | BinaryIO:
+    """Where a log goes: the binary standard output for ``-`` (refused on a terminal), else
+    ``path``, refused when it exists and ``force`` is off, or when its directory is missing.
+    Checked before any work."""
+    if path == STDOUT:
+        stream = _binary_stdout()
+        if stream.isatty():
+            raise BBSError("-o -: refusing to write a binary log to a terminal; redirect it")
+        return stream
+    check_parent(path, "-o")
+    if path.is_dir():
+        raise BBSError(f"-o {path}: is a directory")
+    if path.exists() and not force:
+        raise BBSError(f"-o {path}: the file exists; pass --force to overwrite it")
+    return path
+
+
+def _binary_stdout() -> BinaryIO:
+    return sys.stdout.buffer
 
 
 def check_parent(path: Path, option: str) -> None:
     """Refuse an output path whose directory does not exist, before any work."""
-    if not path.parent.is_dir():
+    if path != STDOUT and not path.parent.is_dir():
         raise BBSError(f"{option} {path}: no such directory {str(path.parent)!r}")
+
+
+def emit_text(text: str, output: Path | None) -> None:
+    """``text`` (ending in a newline or not) to ``output``, or stdout."""
+    if not text.endswith("\n"):
+        text += "\n"
+    if is_stdout(output):
+        click.echo(text, nl=False)
+        return
+    assert output is not None
+    check_parent(output, "-o")
+    output.write_text(text)
 
 
 def _clean(obj: Any) -> Any:
@@ -59,14 +114,13 @@ def _clean(obj: Any) -> Any:
     return obj
 
 
+def json_text(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON (NaN and infinities as null)."""
+    return json.dumps(_clean(obj), indent=indent, sort_keys=False)
+
+
 def dump_json(obj: Any, output: Path | None = None) -> None:
-    text = json.dumps(_clean(obj), indent=2, sort_keys=False)
-    if output is not None:
-        check_parent(output, "-o")
-    if output is None:
-        click.echo(text)
-    else:
-        output.write_text(text + "\n")
+    emit_text(json_text(obj), output)
 
 
 def write_table(rows: Sequence[Mapping[str, Any]], fmt: str, output: Path | None) -> None:
@@ -74,17 +128,31 @@ def write_table(rows: Sequence[Mapping[str, Any]], fmt: str, output: Path | None
     import polars as pl
 
     df = pl.DataFrame(list(rows)) if rows else pl.DataFrame()
+    write_frame(df, fmt, output)
+
+
+def write_frame(df: Any, fmt: str, output: Path | None) -> None:
+    """A polars frame as CSV or Parquet, to ``output`` or (``-o -``) standard output."""
     if output is not None:
         check_parent(output, "-o")
     if fmt == "csv":
-        if output is None:
-            sys.stdout.write(df.write_csv())
+        if is_stdout(output):
+            click.echo(df.write_csv(), nl=False)
         else:
             df.write_csv(output)
     elif fmt == "parquet":
         if output is None:
-            raise BBSError("--format parquet needs -o FILE")
-        df.write_parquet(output)
+            raise BBSError("--format parquet needs -o FILE (or -o - for standard output)")
+        if output == STDOUT:
+            stream = _binary_stdout()
+            if stream.isatty():
+                raise BBSError("-o -: refusing to write Parquet to a terminal; redirect it")
+            buf = io.BytesIO()
+            df.write_parquet(buf)
+            stream.write(buf.getvalue())
+            stream.flush()
+        else:
+            df.write_parquet(output)
     else:
         raise BBSError(f"format {fmt!r} is not a table format")
 

@@ -10,26 +10,72 @@ from typing import Any, TypeVar
 
 import click
 
+from ..logcut import Selection
 from ..replay import WhatIf, WhatIfError
+from ..runlog import RunLog
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 _UNITS = {"ns": 1, "us": 1_000, "ms": 1_000_000, "s": 1_000_000_000, "min": 60_000_000_000}
 _DUR_RE = re.compile(r"\s*([-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*(ns|us|ms|s|min)?\s*\Z")
 
+#: the unit of a bare number in every duration option (``--start 30`` is 30 s)
+BARE_UNIT = "s"
+DURATION_FORMS = "e.g. 5s, 50ms, 1.5min, 200us, 1000ns; a bare number is seconds"
 
-def parse_duration_ns(text: str, *, what: str, default_unit: str = "s") -> int:
-    """``"50ms"``, ``"1.5s"``, ``"200000ns"``, or a bare number in ``default_unit``."""
+
+def parse_duration_ns(text: str, *, what: str) -> int:
+    """``"50ms"``, ``"1.5s"``, ``"2min"``, ``"200000ns"``, or a bare number of seconds
+    (:data:`BARE_UNIT`, the same for every option), to integer nanoseconds."""
     m = _DUR_RE.match(text)
     if not m:
-        raise click.BadParameter(
-            f"{what}: {text!r} is not a duration (use e.g. 50ms, 1.5s, 2min, 1000ns)"
-        )
+        raise click.BadParameter(f"{what}: {text!r} is not a duration ({DURATION_FORMS})")
     number, unit = m.groups()
-    value = float(number) * _UNITS[unit or default_unit]
-    if not math.isfinite(value):
-        raise click.BadParameter(f"{what}: {text!r} is not finite")
+    value = float(number) * _UNITS[unit or BARE_UNIT]
+    if not math.isfinite(value) or abs(value) >= 2**63:
+        raise click.BadParameter(f"{what}: {text!r} is out of range")
     return round(value)
+
+
+class Duration(click.ParamType):  # type: ignore[type-arg]  # generic from click 8.3
+    """A duration option's type: the one syntax of :func:`parse_duration_ns`, to int ns.
+    ``minimum`` (ns) refuses shorter values, e.g. ``minimum=1`` for "> 0"."""
+
+    name = "duration"
+
+    def __init__(self, minimum: int | None = None) -> None:
+        self.minimum = minimum
+
+    def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
+        return "DUR"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+        what = param.opts[0] if param is not None and param.opts else "duration"
+        try:
+            ns = parse_duration_ns(str(value), what=what)
+        except click.BadParameter as err:
+            self.fail(err.message.split(": ", 1)[-1], param, ctx)
+        if self.minimum is not None and ns < self.minimum:
+            self.fail(f"{value!r} is too short (at least {self.minimum} ns)", param, ctx)
+        return ns
+
+
+DURATION = Duration()
+
+
+def window_options(fn: F) -> F:
+    """``--start``/``--end``: a window ``[start, end)`` from the log's start, the one
+    declaration ``report``, ``replay``, ``view``, ``cat`` and ``filter`` share."""
+    fn = click.option(
+        "--end", "end", type=DURATION, default=None,
+        help="Window end (exclusive), from the log's start (" + DURATION_FORMS + ").",
+    )(fn)  # fmt: skip
+    return click.option(
+        "--start", "start", type=DURATION, default=None,
+        help="Window start, from the log's start (" + DURATION_FORMS + ").",
+    )(fn)  # fmt: skip
 
 
 def parse_assignments(
@@ -110,7 +156,8 @@ def what_if_options(fn: F) -> F:
             "--add-latency",
             multiple=True,
             metavar="[B=]DUR",
-            help="What-if: delay arrivals by DUR, e.g. 50ms (of B, or of all).",
+            help="What-if: delay arrivals by DUR, e.g. 50ms (of B, or of all; a bare number is "
+            "seconds).",
         ),
         click.option(
             "--p-max", type=float, default=None, help="What-if: another maximum priority."
@@ -159,8 +206,7 @@ def build_what_if(
             b: parse_float(x, what=_named("--scale-lifetime", b)) for b, x in sl.items()
         },
         add_latency_ns={
-            b: parse_duration_ns(x, what=_named("--add-latency", b), default_unit="ms")
-            for b, x in al.items()
+            b: parse_duration_ns(x, what=_named("--add-latency", b)) for b, x in al.items()
         },
         p_max=p_max,
         supersede=supersede,
@@ -169,3 +215,52 @@ def build_what_if(
 
 def _named(option: str, behavior: str) -> str:
     return option if behavior == "*" else f"{option} {behavior}"
+
+
+def resolve_window(
+    log: RunLog, start: int | None, end: int | None
+) -> tuple[int | None, int | None]:
+    """``--start``/``--end`` (offsets from the log's start) as absolute log times."""
+    if start is not None and end is not None and end <= start:
+        raise click.BadParameter(
+            f"the window is empty: --end ({end / 1e9:g} s) must be after --start "
+            f"({start / 1e9:g} s)"
+        )
+    t0 = int(log.start_ns)
+    return (None if start is None else t0 + start, None if end is None else t0 + end)
+
+
+def selection_options(fn: F) -> F:
+    """What ``bbs cat`` and ``bbs filter`` select: a window, behaviors, effectors, topics
+    (:func:`build_selection` makes the :class:`~bbs_replay.logcut.Selection`)."""
+    options = [
+        click.option(
+            "--behavior", "behaviors", multiple=True, metavar="B",
+            help="Only behavior B's votes and events (repeatable).",
+        ),
+        click.option(
+            "--effector", "effectors", multiple=True, metavar="E",
+            help="Only effector E's outputs, votes and events (repeatable).",
+        ),
+        click.option(
+            "--topic", "topics", multiple=True, metavar="GLOB",
+            help="Only topics matching GLOB, e.g. '/bbs/votes/speed/*' (repeatable).",
+        ),
+    ]  # fmt: skip
+    for opt in reversed(options):
+        fn = opt(fn)
+    return window_options(fn)
+
+
+def build_selection(
+    log: RunLog,
+    start: int | None,
+    end: int | None,
+    behaviors: tuple[str, ...],
+    effectors: tuple[str, ...],
+    topics: tuple[str, ...],
+) -> Selection:
+    a, b = resolve_window(log, start, end)
+    return Selection(
+        a, b, tuple(dict.fromkeys(behaviors)), tuple(dict.fromkeys(effectors)), tuple(topics)
+    )
