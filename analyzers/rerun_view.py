@@ -81,7 +81,8 @@ def blueprint(log: RunLog, policies: Sequence[str] = ()) -> rrb.Blueprint:
             rrb.TimeSeriesView(
                 name=f"{e}: votes and fused output",
                 origin=f"/effectors/{e}",
-                contents=["$origin/output", "$origin/votes/**", "$origin/replay/**"],
+                contents=["$origin/output", "$origin/winner/**", "$origin/votes/**",
+                          "$origin/replay/**"],
             )
         )
     tabs: list[Any] = [
@@ -310,6 +311,7 @@ def _effectors(
             over = (codes == float(Mode.OVERRIDE)).astype(np.float64)
             style = rr.SeriesLines(names=f"{e} override", colors=[(220, 30, 30)])
             _series(rec, log, f"{base}/override", t, over, style, paths)
+            _winners(rec, log, base, out, color, paths)
         for p, reps in replays.items():
             rep = reps.get(e)
             if rep is not None and len(rep.value):
@@ -323,6 +325,26 @@ def _effectors(
             for sub, col, label in (("votes", "value", b), ("priority", "priority", f"{e}/{b}")):
                 dots = rr.SeriesPoints(names=label, colors=[color[b]], marker_sizes=2.0)
                 _series(rec, log, f"{base}/{sub}/{b}", t, df[col].to_numpy(), dots, paths)
+
+
+def _winners(
+    rec: rr.RecordingStream,
+    log: RunLog,
+    base: str,
+    out: pl.DataFrame,
+    color: dict[str, tuple[int, int, int]],
+    paths: list[str],
+) -> None:
+    """The ticks a behavior decided alone (override, or a policy naming a winner) as wide
+    translucent points over the output line, one series per winner named after it: the
+    override spans are shaded in the winner's colour and labelled with its name."""
+    won = out.filter(pl.col("winner").is_not_null() & (pl.col("winner") != ""))
+    for (b,), df in sorted(won.partition_by("winner", as_dict=True).items()):
+        rgb = color.get(str(b), (220, 30, 30))
+        label = f"{b} decides alone" if df["mode"][0] != "OVERRIDE" else f"override: {b}"
+        dots = rr.SeriesPoints(names=label, colors=[(*rgb, 110)], marker_sizes=7.0)
+        t = df["t_ns"].to_numpy()
+        _series(rec, log, f"{base}/winner/{b}", t, df["value"].to_numpy(), dots, paths)
 
 
 def _series(

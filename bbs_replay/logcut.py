@@ -8,8 +8,9 @@ same outputs as replaying the whole log and keeping the window (docs/log-format.
 
 The topics a run log stands for are those of the log format (design §3):
 ``/bbs/votes/<effector>/<behavior>``, ``/bbs/effectors/<effector>``, ``/bbs/sensors/<sensor>``,
-``/bbs/events`` and the world ground truth ``/world/state`` (which the recorder also writes as
-``/world/boat`` and ``/world/scene``: the three go together).
+``/bbs/events`` and the world ground truth ``/world/...`` (the canal's ``/world/state``, from
+which the recorder also writes ``/world/boat``, ``/world/tf``, ``/world/scene`` and, at
+start, ``/world/static``: they go together).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ VOTES_PREFIX = "/bbs/votes/"
 OUTPUTS_PREFIX = "/bbs/effectors/"
 SENSORS_PREFIX = "/bbs/sensors/"
 EVENTS_TOPIC = "/bbs/events"
-#: the world's topics (the canal's codec: ``/world/state``, ``/world/boat``, ``/world/scene``)
+#: the world's topics (those of the canal's codec)
 WORLD_TOPICS = tuple(get_world(DEFAULT_WORLD).topics)
 
 #: the rule by which a cut keeps votes from before its window (also in its metadata)

@@ -7,8 +7,8 @@ Topics (all protobuf, schemas embedded as ``FileDescriptorSet``):
 - ``/bbs/sensors/<sensor>``: ``bbs.v1.sensors.<Name>`` (the sensor's declared fields)
 - ``/bbs/events``: ``bbs.v1.Event``
 - ``/world/...``: the world's ground truth, when there is a world, as its codec
-  (``bbs_replay.worlds``) encodes it; the canal's are ``/world/state``, ``/world/boat`` and
-  ``/world/scene``
+  (``bbs_replay.worlds``) encodes it; the canal's are ``/world/state``, ``/world/boat``,
+  ``/world/tf``, ``/world/scene`` and ``/world/static``
 
 Metadata records: ``bbs.run`` (the run configuration, written first), ``bbs.world`` (the
 static world geometry as JSON, when given) and ``bbs.summary`` (counts, ``interrupted`` and
@@ -284,7 +284,7 @@ class McapRecorder(BaseSink):
 
     def world(self, t_ns: int, snapshot: Mapping[str, Any]) -> None:
         """Ground truth, as the world's codec encodes it (the canal's: ``/world/state``,
-        ``/world/boat`` and ``/world/scene``)."""
+        ``/world/boat``, ``/world/tf`` and ``/world/scene``)."""
         w, enc = self._w, self._world_enc
         if w is None or enc is None:
             return

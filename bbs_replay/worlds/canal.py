@@ -6,9 +6,14 @@ Topics it records (docs/log-format.md, "World ground truth"):
 - ``/world/state`` (``bbs.v1.WorldState``): everything, exact: the boat, ``buoys_passed``
   and the moving obstacles;
 - ``/world/boat`` (``foxglove.PoseInFrame``): the boat's pose, yaw as a quaternion about z;
-- ``/world/scene`` (``foxglove.SceneUpdate``): at start the static scene from the geometry
-  (banks as line strips, buoys as spheres, fixed obstacles and the dock as cylinders), then
-  at each snapshot the moving obstacles (entity ids ``obstacle/<name>``).
+- ``/world/static`` (``foxglove.SceneUpdate``): once, at start, the whole static scene from
+  the geometry (banks as line strips, buoys as spheres, fixed obstacles and the dock as
+  cylinders, and the boat's hull in frame ``boat``), on a topic of its own so that a viewer's
+  seek, which looks up each topic's latest message, always finds it;
+- ``/world/scene`` (``foxglove.SceneUpdate``): at each snapshot the moving obstacles (entity
+  ids ``obstacle/<name>``);
+- ``/world/tf`` (``foxglove.FrameTransform``): at each snapshot the boat's frame ``boat`` in
+  the frame ``world``, so a 3D view can follow the boat.
 
 A snapshot is ``{"boat": {x, y, heading, speed, yaw_rate}, "movers": [{name, x, y, radius},
 ...], "buoys_passed": n}``; its tables are ``boat`` (``t_ns``, the boat's fields,
@@ -32,7 +37,10 @@ NAME = "canal"
 STATE_TOPIC = "/world/state"
 BOAT_TOPIC = "/world/boat"
 SCENE_TOPIC = "/world/scene"
+STATIC_TOPIC = "/world/static"
+TF_TOPIC = "/world/tf"
 FRAME = "world"
+BOAT_FRAME = "boat"
 
 WORLD_STATE = message("WorldState", "bbs.v1", [
     ("t_ns", 1, "sfixed64"),
@@ -100,6 +108,12 @@ _CYL_POSE = fg.CYLINDER_PRIMITIVE.key("pose")
 _CYL_SIZE = fg.CYLINDER_PRIMITIVE.key("size")
 _CYL_COLOR = fg.CYLINDER_PRIMITIVE.key("color")
 _UNIT_SCALES = _CYL_SCALES.struct().pack(_CYL_SCALES.keys[0], 1.0, _CYL_SCALES.keys[1], 1.0)
+_TF_STAMP = fg.FRAME_TRANSFORM.key("timestamp")
+_TF_FRAMES = string_field(fg.FRAME_TRANSFORM.key("parent_frame_id"), FRAME) + string_field(
+    fg.FRAME_TRANSFORM.key("child_frame_id"), BOAT_FRAME
+)
+_TF_TRANSLATION = bytes([fg.FRAME_TRANSFORM.key("translation"), _VEC3.size])
+_TF_ROTATION = bytes([fg.FRAME_TRANSFORM.key("rotation"), _QUAT4.size])
 
 
 def _interleave(keys: Sequence[int], values: Sequence[float]) -> list[Any]:
@@ -146,7 +160,7 @@ class CanalEncoder:
         """The static scene at start (none if the geometry does not have the canal's shape:
         then it is kept in the ``bbs.world`` metadata only)."""
         scene = _scene_from_geometry(self._message_class, geometry, t_ns)
-        return [] if scene is None else [(SCENE_TOPIC, scene)]
+        return [] if scene is None else [(STATIC_TOPIC, scene)]
 
     def encode(self, t_ns: int, snapshot: Mapping[str, Any]) -> list[tuple[str, bytes]]:
         """A snapshot's messages, by hand: these fixed messages cost several times more
@@ -183,6 +197,12 @@ class CanalEncoder:
                                           _QW, math.cos(heading / 2)),
             )  # fmt: skip
             out.append((BOAT_TOPIC, pose))
+            tf = len_field(_TF_STAMP, _stamp_bytes(t_ns)) + _TF_FRAMES + _TF_TRANSLATION + (
+                _VEC3.pack(_VX, x, _VY, y, _VZ, 0.0)
+            ) + _TF_ROTATION + _QUAT4.pack(
+                _QX, 0.0, _QY, 0.0, _QZ, math.sin(heading / 2), _QW, math.cos(heading / 2)
+            )  # fmt: skip
+            out.append((TF_TOPIC, tf))
         if mv:
             stamp = len_field(_ENTITY_STAMP, _stamp_bytes(t_ns))
             ids = self._entity_ids
@@ -228,9 +248,23 @@ def _disc(x: float, y: float, r: float, h: float, color: dict[str, float]) -> di
     }
 
 
-def _entity(t_ns: int, eid: str, **prims: Any) -> dict[str, Any]:
+def _entity(t_ns: int, eid: str, frame: str = FRAME, **prims: Any) -> dict[str, Any]:
     stamp = {"seconds": t_ns // 1_000_000_000, "nanos": t_ns % 1_000_000_000}
-    return {"timestamp": stamp, "frame_id": FRAME, "id": eid, **prims}
+    return {"timestamp": stamp, "frame_id": frame, "id": eid, **prims}
+
+
+#: the boat's hull, drawn in its own frame (``/world/tf`` moves it): a 2 m x 1 m box and an
+#: arrow along its heading (+x)
+_HULL = {
+    "pose": {"position": {"z": 0.25}, "orientation": {"w": 1.0}},
+    "size": {"x": 2.0, "y": 1.0, "z": 0.5},
+    "color": {"r": 0.1, "g": 0.1, "b": 0.65, "a": 1.0},
+}
+_BOW = {
+    "pose": {"position": {"z": 0.6}, "orientation": {"w": 1.0}},
+    "shaft_length": 2.0, "shaft_diameter": 0.15, "head_length": 0.6, "head_diameter": 0.4,
+    "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+}  # fmt: skip
 
 
 def _scene_from_geometry(
@@ -277,6 +311,7 @@ def _scene_from_geometry(
             entities.append(_entity(t_ns, "dock", cylinders=[c]))
         if not entities:
             return None
+        entities.append(_entity(t_ns, "boat", BOAT_FRAME, cubes=[_HULL], arrows=[_BOW]))
         msg = message_class(fg.SCENE_UPDATE.full_name)(entities=entities)
         return bytes(msg.SerializeToString())
     except (KeyError, TypeError, ValueError, AttributeError, IndexError):
@@ -315,6 +350,8 @@ class CanalCodec:
         STATE_TOPIC: WORLD_STATE.full_name,
         BOAT_TOPIC: fg.POSE_IN_FRAME.full_name,
         SCENE_TOPIC: fg.SCENE_UPDATE.full_name,
+        STATIC_TOPIC: fg.SCENE_UPDATE.full_name,
+        TF_TOPIC: fg.FRAME_TRANSFORM.full_name,
     }
     read_topics: tuple[str, ...] = (STATE_TOPIC,)
     mission_keys: tuple[str, ...] = MISSION_KEYS

@@ -120,6 +120,13 @@ POSE_IN_FRAME = message("PoseInFrame", FOXGLOVE, [
     ("frame_id", 2, _S),
     ("pose", 3, ".foxglove.Pose"),
 ])  # fmt: skip
+FRAME_TRANSFORM = message("FrameTransform", FOXGLOVE, [
+    ("timestamp", 1, ".google.protobuf.Timestamp"),
+    ("parent_frame_id", 2, _S),
+    ("child_frame_id", 3, _S),
+    ("translation", 4, ".foxglove.Vector3"),
+    ("rotation", 5, ".foxglove.Quaternion"),
+])  # fmt: skip
 
 _TS, _DUR = "google/protobuf/timestamp.proto", "google/protobuf/duration.proto"
 _COLOR, _POSE, _VEC, _PT = (f"foxglove/{n}.proto" for n in ("Color", "Pose", "Vector3", "Point3"))
@@ -154,4 +161,5 @@ FILES: tuple[ProtoFile, ...] = (
     _file("SceneEntityDeletion", (_TS,), SCENE_ENTITY_DELETION),
     _file("SceneUpdate", _SCENE_UPDATE_DEPS, SCENE_UPDATE),
     _file("PoseInFrame", (_POSE, _TS), POSE_IN_FRAME),
+    _file("FrameTransform", ("foxglove/Quaternion.proto", _VEC, _TS), FRAME_TRANSFORM),
 )
