@@ -7,8 +7,8 @@ Topics (all protobuf, schemas embedded as ``FileDescriptorSet``):
 - ``/bbs/sensors/<sensor>``: ``bbs.v1.sensors.<Name>`` (the sensor's declared fields)
 - ``/bbs/events``: ``bbs.v1.Event``
 - ``/world/...``: the world's ground truth, when there is a world, as its codec
-  (``bbs_replay.worlds``) encodes it; the canal's are ``/world/state``, ``/world/boat`` and
-  ``/world/scene``
+  (``bbs_replay.worlds``) encodes it; the canal's are ``/world/state``, ``/world/boat``,
+  ``/world/tf``, ``/world/scene`` and ``/world/static``
 
 Metadata records: ``bbs.run`` (the run configuration, written first), ``bbs.world`` (the
 static world geometry as JSON, when given) and ``bbs.summary`` (counts, ``interrupted`` and
@@ -82,6 +82,8 @@ class McapRecorder(BaseSink):
     The file is opened at ``start`` and finished at ``finish``, which the runtime always
     calls, also after an error or Ctrl-C; as a context manager the recorder also finishes the
     file on exit. For a real-time run, wrap it in ``recorders.threaded.ThreadedRecorder``.
+    ``metadata`` adds metadata records of its own (name to string values), written after
+    ``bbs.run`` (``bbs filter`` writes ``bbs.filter`` so).
     """
 
     def __init__(
@@ -93,6 +95,7 @@ class McapRecorder(BaseSink):
         geometry: Mapping[str, Any] | None = None,
         flush_interval_s: float = 1.0,
         world: str | WorldCodec = DEFAULT_WORLD,
+        metadata: Mapping[str, Mapping[str, str]] | None = None,
     ) -> None:
         if compression not in ("zstd", "lz4", "none"):
             raise ConfigError(f"compression must be zstd, lz4 or none, got {compression!r}")
@@ -105,6 +108,7 @@ class McapRecorder(BaseSink):
         self.flush_interval_s = flush_interval_s
         self.world_codec = get_world(world) if isinstance(world, str) else world
         self._world_enc: WorldEncoder | None = None
+        self.metadata = {k: dict(v) for k, v in (metadata or {}).items()}
         self._stream: IO[bytes] | None = None
         self._owns_stream = False
         self._w: ChunkedWriter | None = None
@@ -178,6 +182,8 @@ class McapRecorder(BaseSink):
 
         self._w.start(profile=PROFILE, library=f"bbs-replay {__version__}")
         self._w.add_metadata("bbs.run", RunConfig.from_run_info(run).to_metadata())
+        for name, values in self.metadata.items():
+            self._w.add_metadata(name, values)
         self.last_t_ns = run.start_ns
         if self.geometry is not None:
             self._w.add_metadata("bbs.world", {"geometry": _dumps(self.geometry)})
@@ -281,7 +287,7 @@ class McapRecorder(BaseSink):
 
     def world(self, t_ns: int, snapshot: Mapping[str, Any]) -> None:
         """Ground truth, as the world's codec encodes it (the canal's: ``/world/state``,
-        ``/world/boat`` and ``/world/scene``)."""
+        ``/world/boat``, ``/world/tf`` and ``/world/scene``)."""
         w, enc = self._w, self._world_enc
         if w is None or enc is None:
             return

@@ -9,25 +9,26 @@ from typing import Any
 
 import click
 
+from ..errors import ConfigError
 from ..sinks import RunSummary
 from ..stop import StopFlag
 from ..timeutil import NS_PER_S
 from . import main
+from .output import STDOUT, log_output_options, log_target
+from .params import Duration
 
 
 @main.command("record")
-@click.option(
-    "-o", "--output", "output", required=True,
-    type=click.Path(dir_okay=False, path_type=Path), help="The .mcap file to write.",
-)  # fmt: skip
+@log_output_options
 @click.option(
     "--scenario", default="default", show_default=True,
     help="A built-in scenario name or a scenario .toml file.",
 )  # fmt: skip
 @click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
 @click.option(
-    "--duration", type=float, default=None, metavar="S",
-    help="Simulated seconds (default: the scenario's; the run also ends soon after docking).",
+    "--duration", type=Duration(minimum=1), default=None,
+    help="Simulated time, e.g. 60s, 1.5min; a bare number is seconds (default: the "
+    "scenario's; the run also ends soon after docking).",
 )  # fmt: skip
 @click.option("--policy", default=None, help="Fusion policy (default: the scenario's).")
 @click.option(
@@ -41,9 +42,10 @@ from . import main
 )  # fmt: skip
 def record_cmd(
     output: Path,
+    force: bool,
     scenario: str,
     seed: int | None,
-    duration: float | None,
+    duration: int | None,
     policy: str | None,
     compression: str,
     realtime: bool,
@@ -56,23 +58,23 @@ def record_cmd(
     from ..sim import build, load_scenario
     from ..stop import stop_on_signals
     from .cmd_run import (
-        check_output,
-        duration_ns_of,
         exit_interrupted,
         realtime_line,
         record_realtime,
         stop_status,
     )
 
-    check_output(output)
+    if duration is not None and duration >= 10**9 * NS_PER_S:
+        raise ConfigError(f"--duration must be under 1e9 s, got {duration / NS_PER_S:g} s")
+    target = log_target(output, force)
     sc = load_scenario(scenario)
     setup = build(sc, seed=seed, policy=policy)
-    duration_ns = duration_ns_of(duration) or setup.duration_ns
+    duration_ns = setup.duration_ns if duration is None else duration
     rec: Any
     if realtime:
-        rec = ThreadedRecorder(output, compression=compression, geometry=setup.world.geometry())
+        rec = ThreadedRecorder(target, compression=compression, geometry=setup.world.geometry())
     else:
-        rec = McapRecorder(output, compression=compression, geometry=setup.world.geometry())
+        rec = McapRecorder(target, compression=compression, geometry=setup.world.geometry())
     done = {"t": 0}
     bar: Any
     with (
@@ -112,7 +114,8 @@ def record_cmd(
     click.echo(
         f"recorded {length / NS_PER_S:.2f} s to {output}: {summary.votes} votes, "
         f"{summary.outputs} outputs, {summary.readings} readings, {summary.events} events"
-        f"{mission}{realtime_line(summary) if realtime else ''}"
+        f"{mission}{realtime_line(summary) if realtime else ''}",
+        err=output == STDOUT,  # the log itself is on stdout
     )
 
 

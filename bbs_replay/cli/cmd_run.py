@@ -20,19 +20,8 @@ from ..sinks import RunSummary
 from ..stop import StopFlag, signal_name
 from ..timeutil import NS_PER_S
 from . import main
-
-
-def check_output(output: Path) -> None:
-    if not output.parent.is_dir():
-        raise ConfigError(f"{output.parent}: no such directory for -o")
-
-
-def duration_ns_of(duration: float | None) -> int | None:
-    if duration is None:
-        return None
-    if not (duration > 0 and duration < 1e9):
-        raise ConfigError(f"--duration must be a number of seconds > 0, got {duration}")
-    return round(duration * NS_PER_S)
+from .output import STDOUT, log_output_options, log_target
+from .params import Duration
 
 
 def exit_interrupted(rec: Any, output: Path, status: int) -> NoReturn:
@@ -120,13 +109,10 @@ def load_factory(spec: str) -> tuple[Agent, Any]:
 
 @main.command("run")
 @click.argument("factory", metavar="MODULE:FACTORY")
+@log_output_options
 @click.option(
-    "-o", "--output", "output", required=True,
-    type=click.Path(dir_okay=False, path_type=Path), help="The .mcap file to write.",
-)  # fmt: skip
-@click.option(
-    "--duration", type=float, default=None, metavar="S",
-    help="Seconds to run (default: until Ctrl-C, SIGTERM or SIGHUP).",
+    "--duration", type=Duration(minimum=1), default=None,
+    help="How long to run, e.g. 30s or 2min (default: until Ctrl-C, SIGTERM or SIGHUP).",
 )  # fmt: skip
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed recorded in the log.")
 @click.option(
@@ -134,7 +120,7 @@ def load_factory(spec: str) -> tuple[Agent, Any]:
     show_default=True, help="Chunk compression.",
 )  # fmt: skip
 def run_cmd(
-    factory: str, output: Path, duration: float | None, seed: int, compression: str
+    factory: str, output: Path, force: bool, duration: int | None, seed: int, compression: str
 ) -> None:
     """Run your own agent in real time and record it: FACTORY is a function of yours
     returning an Agent, or (Agent, world); MODULE is found in the current directory first,
@@ -144,12 +130,14 @@ def run_cmd(
 
     from ..stop import stop_on_signals
 
-    check_output(output)
-    duration_ns = duration_ns_of(duration)
+    if duration is not None and duration >= 10**9 * NS_PER_S:
+        raise ConfigError(f"--duration must be under 1e9 s, got {duration / NS_PER_S:g} s")
+    target = log_target(output, force)
+    duration_ns = duration
     agent, world = load_factory(factory)
     geometry = world.geometry() if hasattr(world, "geometry") else None
-    rec = ThreadedRecorder(output, compression=compression, geometry=geometry)
-    until = f"for {duration:g} s" if duration is not None else "until stopped"
+    rec = ThreadedRecorder(target, compression=compression, geometry=geometry)
+    until = f"for {duration / NS_PER_S:g} s" if duration is not None else "until stopped"
     click.echo(
         f"running {factory} in real time {until} (Ctrl-C or SIGTERM stops it) -> {output}",
         err=True,
@@ -164,5 +152,6 @@ def run_cmd(
     click.echo(
         f"recorded {(summary.end_ns - (rec.start_ns or 0)) / NS_PER_S:.2f} s to {output}: "
         f"{summary.votes} votes, {summary.outputs} outputs, {summary.readings} readings, "
-        f"{summary.events} events{realtime_line(summary)}"
+        f"{summary.events} events{realtime_line(summary)}",
+        err=output == STDOUT,  # the log itself is on stdout
     )
