@@ -5,7 +5,6 @@ from __future__ import annotations
 import textwrap
 import time
 from pathlib import Path
-from typing import Any
 
 import click
 
@@ -13,25 +12,10 @@ from ..policies import available, get_policy
 from ..replay import OPEN_LOOP_NOTE, WhatIf
 from ..timeutil import to_seconds
 from . import main
+from .missions import MISSION_HEADER, mission_row
 from .output import text_table
 
 OVERLAY = ("plain_mean", "priority_wta", "consume_once")
-
-
-def mission_row(name: str, m: dict[str, Any]) -> list[str]:
-    t = m.get("time_to_finish_s")
-    return [
-        name,
-        f"{m.get('buoys_passed', 0)}/{m.get('buoys_total', 0)}",
-        str(m.get("collisions", 0)),
-        "yes" if m.get("docked") else "no",
-        "-" if t is None else f"{t:.1f}",
-        f"{m.get('min_clearance_m', float('nan')):.2f}",
-        f"{m.get('path_length_m', float('nan')):.0f}",
-    ]
-
-
-MISSION_HEADER = ["policy", "buoys", "collisions", "docked", "finish s", "min clear m", "path m"]
 
 
 @main.command("demo")

@@ -52,6 +52,24 @@ class SimSetup:
     duration_ns: int
     physics_period_ns: int
 
+    def run(
+        self,
+        duration_ns: int | None = None,
+        sinks: Iterable[Sink] = (),
+        progress: Callable[[int], None] | None = None,
+    ) -> RunSummary:
+        """Run the agent against the world for ``duration_ns`` (default: the scenario's;
+        the run also ends shortly after the boat docks)."""
+        return self.agent.run(
+            self.duration_ns if duration_ns is None else duration_ns,
+            seed=self.seed,
+            sinks=sinks,
+            world=self.world,
+            physics_period_ns=self.physics_period_ns,
+            scenario=self.scenario.text,
+            progress=progress,
+        )
+
 
 def build(scenario: Scenario, *, seed: int | None = None, policy: str | None = None) -> SimSetup:
     """Build the world and the agent (3 sensors, 6 behaviors, 2 effectors) of ``scenario``;
@@ -125,13 +143,4 @@ def simulate(
 ) -> RunSummary:
     """Build and run ``scenario``; ``summary.mission`` holds the world's metrics. The run
     ends at ``duration_ns`` (default: the scenario's) or shortly after the boat docks."""
-    setup = build(scenario, seed=seed, policy=policy)
-    return setup.agent.run(
-        setup.duration_ns if duration_ns is None else duration_ns,
-        seed=setup.seed,
-        sinks=sinks,
-        world=setup.world,
-        physics_period_ns=setup.physics_period_ns,
-        scenario=scenario.text,
-        progress=progress,
-    )
+    return build(scenario, seed=seed, policy=policy).run(duration_ns, sinks, progress)
