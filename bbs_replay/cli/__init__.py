@@ -56,7 +56,9 @@ def _register() -> None:
         cmd_record,
         cmd_replay,
         cmd_report,
+        cmd_resim,
         cmd_run,
+        cmd_sweep,
         cmd_view,
     )
 

@@ -12,7 +12,7 @@ from .params import parse_duration_ns, trust_option
 
 
 @main.command("report")
-@click.argument("log_path", metavar="LOG.mcap", type=click.Path(path_type=Path))
+@click.argument("log_paths", metavar="LOG.mcap...", nargs=-1, required=True)
 @click.option("--start", "start", metavar="S", default=None,
               help="Window start, from the log's start (e.g. 30, 30s, 1.5min).")  # fmt: skip
 @click.option("--end", "end", metavar="S", default=None,
@@ -31,8 +31,24 @@ from .params import parse_duration_ns, trust_option
 @format_option(("text", "markdown", "json", "csv", "parquet"))
 @output_option()
 @trust_option
+@click.option(
+    "--fleet",
+    "fleet_table",
+    is_flag=True,
+    default=False,
+    help="Several logs, csv/parquet: write the fleet aggregate, not the rows per log.",
+)
+@click.option(
+    "--workers",
+    type=int,
+    default=None,
+    metavar="N",
+    help="Several logs: local worker processes (default: up to all cores).",
+)
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Several logs: run on a Dask cluster, e.g. tcp://HOST:8786.")  # fmt: skip
 def report_cmd(
-    log_path: Path,
+    log_paths: tuple[str, ...],
     start: str | None,
     end: str | None,
     policies: tuple[str, ...],
@@ -41,8 +57,15 @@ def report_cmd(
     fmt: str,
     output: Path | None,
     trust_log_policy: bool,
+    fleet_table: bool,
+    workers: int | None,
+    scheduler: str | None,
 ) -> None:
     """Who steered: the influence of each behavior on each effector of LOG.mcap.
+
+    Given several logs, a folder (every .mcap below it) or a glob, it reports a row per log,
+    effector and behavior and the fleet aggregate (mean and spread of each share) per
+    effector, behavior and policy, on a local pool or a Dask cluster (docs/sweeps.md).
 
     Per effector and behavior: presence, weight share, overrides, suppressed zero-priority
     votes, leave-one-out effect, exact Shapley values, vote rate; per effector: disagreement,
@@ -58,6 +81,14 @@ def report_cmd(
     end_off = None if end is None else parse_duration_ns(end, what="--end")
     if fmt == "parquet" and output is None:
         raise click.UsageError("--format parquet needs -o FILE")
+    one = log_paths[0]
+    if len(log_paths) > 1 or Path(one).is_dir() or set("*?[") & set(one):
+        from .report_many import report_many_cmd
+
+        report_many_cmd(log_paths, policies, effectors, start_off, end_off, not no_shapley,
+                        fmt, output, fleet_table, workers, scheduler)  # fmt: skip
+        return
+    log_path = Path(log_paths[0])
     log = load(log_path)
     t0 = int(log.start_ns)
     rep = build_report(

@@ -1,0 +1,153 @@
+"""``bbs sweep``: a grid of closed-loop runs (seeds x policies x settings), on a local pool or
+a Dask cluster, to a Parquet dataset and a summary per policy and setting."""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ..errors import BBSError
+from ..timeutil import NS_PER_S
+from . import main
+from .output import dump_json, format_option, text_table, write_table
+
+
+@main.command("sweep")
+@click.option(
+    "--scenario", default="default", show_default=True,
+    help="A built-in scenario name or a scenario .toml file.",
+)  # fmt: skip
+@click.option("--seeds", default=None, metavar="LIST",
+              help="Seeds, e.g. 0-999 or 0,3,5-9 (default: the scenario's).")  # fmt: skip
+@click.option(
+    "--policy", "policies", multiple=True, metavar="P",
+    help="Fusion policy (repeatable; default: the scenario's).",
+)  # fmt: skip
+@click.option(
+    "--set", "sets", multiple=True, metavar="KEY=V1[,V2...]",
+    help="Sweep a scenario key over values, e.g. behaviors.track_buoy.priority=10,20,40 "
+    "(repeatable: the product).",
+)  # fmt: skip
+@click.option("--duration", type=float, default=None, metavar="S",
+              help="Simulated seconds per run (default: the scenario's).")  # fmt: skip
+@click.option(
+    "-o", "--out", "out_dir", required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="The sweep's folder: its runs dataset, its logs; rerun to finish it.",
+)  # fmt: skip
+@click.option("--keep-logs", is_flag=True, default=False, help="Keep each run's .mcap in OUT/logs.")
+@click.option("--no-influence", is_flag=True, default=False,
+              help="Skip the per-behavior influence columns (faster).")  # fmt: skip
+@click.option("--workers", type=int, default=None, metavar="N",
+              help="Local worker processes (default: all cores; 0: in this process).")  # fmt: skip
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run on a Dask cluster instead, e.g. tcp://HOST:8786.")  # fmt: skip
+@format_option()
+def sweep_cmd(
+    scenario: str,
+    seeds: str | None,
+    policies: tuple[str, ...],
+    sets: tuple[str, ...],
+    duration: float | None,
+    out_dir: Path,
+    keep_logs: bool,
+    no_influence: bool,
+    workers: int | None,
+    scheduler: str | None,
+    fmt: str,
+) -> None:
+    """Run every seed x policy x setting closed-loop and summarize per policy and setting:
+    success rate (all buoys, no collision, docked) with a 95% Wilson interval, runs that
+    collided, time to dock (median and quartiles), minimum clearance.
+
+    Each finished run is a row of OUT/runs/*.parquet; interrupting keeps them, and running
+    the same command again does only the missing runs. --format parquet writes
+    OUT/summary.parquet.
+    """
+    from .. import get_policy
+    from ..fleet import Grid, make_executor, parse_seeds, parse_settings, run_sweep
+    from ..sim import load_scenario
+
+    if duration is not None and not (0 < duration < 1e9):
+        raise BBSError(f"--duration must be a number of seconds > 0, got {duration}")
+    if workers is not None and workers < 0:
+        raise BBSError(f"--workers must be >= 0, got {workers}")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BBSError(f"-o {out_dir}: not a folder")
+    sc = load_scenario(scenario)
+    seed_list = parse_seeds(seeds) if seeds is not None else [sc.seed]
+    pols = list(dict.fromkeys(get_policy(p).name for p in policies)) or [sc.policy]
+    grid = Grid.build(
+        sc, seed_list, pols, parse_settings(sets),
+        None if duration is None else round(duration * NS_PER_S),
+    )  # fmt: skip
+    grid.scenarios()  # every setting validated before a pool starts
+    executor = make_executor(workers, scheduler)
+    bar: Any = None
+
+    def on_start(todo: int, done: int) -> None:
+        nonlocal bar
+        total = todo + done
+        click.echo(f"sweep of {total} runs on {executor.label}: {done} already done, "
+                   f"{todo} to run -> {out_dir}", err=True)  # fmt: skip
+        if todo:
+            bar = click.progressbar(length=todo, label="runs", file=sys.stderr, show_eta=True,
+                                    show_pos=True)  # fmt: skip
+            bar.__enter__()
+
+    try:
+        res = run_sweep(
+            grid, out_dir, executor, keep_logs=keep_logs, influence=not no_influence,
+            on_start=on_start, on_row=lambda _row: bar.update(1) if bar is not None else None,
+        )  # fmt: skip
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+    if res.interrupted:
+        click.echo(
+            f"interrupted: {res.skipped + res.ran} of {res.total} runs are in {out_dir}; "
+            "run the same command again to finish",
+            err=True,
+        )
+        sys.exit(130)
+    if res.errors:
+        click.echo(f"warning: {res.errors} run(s) failed twice; their rows hold the error",
+                   err=True)  # fmt: skip
+    click.echo(f"{res.ran} runs in {res.wall_s:.1f} s", err=True)
+    if fmt == "json":
+        dump_json({
+            "out": str(out_dir), "grid": grid.describe(), "total": res.total,
+            "skipped": res.skipped, "ran": res.ran, "errors": res.errors,
+            "wall_s": res.wall_s, "executor": res.executor, "summary": res.summary,
+        })  # fmt: skip
+    elif fmt == "text":
+        click.echo(render_text(res))
+    else:
+        path = out_dir / "summary.parquet" if fmt == "parquet" else None
+        write_table(res.summary, fmt, path)
+        if path is not None:
+            click.echo(f"summary -> {path}", err=True)
+
+
+def render_text(res: Any) -> str:
+    from ..fleet.summary import summary_table, verdict
+
+    g = res.grid.describe()
+    seeds = g["seeds"]
+    span = f"{seeds[0]}-{seeds[-1]}" if seeds == list(range(seeds[0], seeds[-1] + 1)) else "..."
+    lines = [
+        f"sweep of {g['scenario']!r}: {len(seeds)} seeds ({span}) x {len(g['policies'])} "
+        f"policies x {len(g['settings'])} settings = {res.total} runs",
+        f"dataset: {res.out_dir / 'runs'}",
+        "",
+        text_table(*summary_table(res.summary)),
+    ]
+    v = verdict(res.summary)
+    if v:
+        lines.append("")
+        lines += [textwrap.fill(x, 100, subsequent_indent="  ") for x in v]
+    return "\n".join(lines)
