@@ -138,3 +138,10 @@ def test_kept_logs_hold_each_run(tmp_path: Path) -> None:
         assert log.config.seed == row["seed"] and log.config.policy == row["policy"]
         assert log.mission is not None and log.mission["path_length_m"] == row["path_length_m"]
     assert not list(tmp_path.rglob("*.part"))
+
+
+def test_a_run_too_short_for_one_tick_is_a_row_without_influence(tmp_path: Path) -> None:
+    grid = Grid.build(SHORT, [0], ["weighted"], (), 1_000_000)
+    (row,) = run_sweep(grid, tmp_path, InProcess()).rows
+    assert row["error"] is None and row["outputs"] == 0 and row["cpu_s"] >= 0
+    assert not any(k.startswith("weight_share.") for k in row)

@@ -86,15 +86,19 @@ def _split(label: str) -> dict[str, str]:
     return dict(kv.split("=", 1) for kv in label.split("; ")) if label else {}
 
 
-def _short(key: str) -> str:
+def _short(key: str, keys: Sequence[str]) -> str:
+    """The key's last part, or its last two where another key ends the same."""
+    last = key.rsplit(".", 1)[-1]
+    if sum(1 for k in keys if k.rsplit(".", 1)[-1] == last) == 1:
+        return last
     return ".".join(key.split(".")[-2:])
 
 
 def summary_table(summary: Sequence[Mapping[str, Any]]) -> tuple[list[list[str]], list[str]]:
     """Text cells and header for ``output.text_table``: a column per swept key (named by
-    its last two parts), then the figures."""
+    its last part), then the figures."""
     keys = list(dict.fromkeys(k for r in summary for k in _split(r["setting"])))
-    header = ["policy", *(_short(k) for k in keys), "runs", "success", "95% CI", "collided",
+    header = ["policy", *(_short(k, keys) for k in keys), "runs", "success", "95% CI", "collided",
               "finish med", "q1-q3 s", "clear m"]  # fmt: skip
     table = []
     for r in summary:

@@ -35,6 +35,8 @@ def influence_columns(log: Any) -> dict[str, float | None]:
     """``{"weight_share.turn_rate.track_buoy": 0.41, ...}`` under the live policy."""
     from analyzers.report import build_report
 
+    if not log.outputs.height:  # a run too short for one effector tick has no influence
+        return {}
     rep = build_report(log, shapley=False, with_seed_claim=False)
     out: dict[str, float | None] = {}
     for r in rep["rows"]:
@@ -67,7 +69,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     from ..runlog import from_memory
     from ..sim import build, parse_scenario
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if spec.package_version != __version__:
         raise ConfigError(
             f"this worker has bbs-replay {__version__}, the sweep needs {spec.package_version}"
@@ -100,6 +102,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
     row |= {
         "log": spec.log_path,
         "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
         "attempts": 1,
         "error": None,
     }
