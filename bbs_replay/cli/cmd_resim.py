@@ -46,16 +46,10 @@ MISSION_KEYS = ("buoys_passed", "buoys_total", "buoys_missed", "collisions", "do
 def resim_cmd(
     log_path: Path,
     policies: tuple[str, ...],
-    drop: tuple[str, ...],
-    set_priority: tuple[str, ...],
-    scale_priority: tuple[str, ...],
-    scale_lifetime: tuple[str, ...],
-    add_latency: tuple[str, ...],
-    p_max: float | None,
-    supersede: bool | None,
     output: Path | None,
     table_path: Path | None,
     fmt: str,
+    **what_if_args: Any,
 ) -> None:
     """Re-simulate LOG.mcap closed-loop (its scenario, seed and duration, from its bbs.run
     metadata) under other policies and what-if changes, and compare the mission metrics
@@ -67,8 +61,7 @@ def resim_cmd(
     from ..fleet import resimulate_log, scenario_of
     from .cmd_replay import build_what_if
 
-    what_if = build_what_if(drop, set_priority, scale_priority, scale_lifetime, add_latency,
-                            p_max, supersede)  # fmt: skip
+    what_if = build_what_if(**what_if_args)  # the options of what_if_options()
     if fmt == "parquet" and table_path is None:
         raise BBSError("--format parquet needs --table FILE")
     if table_path is not None:
