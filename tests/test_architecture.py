@@ -75,7 +75,9 @@ def _imports(module: str, *, top_level_only: bool = False) -> Iterator[tuple[str
 
 
 def _group(module: str) -> str:
-    if module.startswith(("bbs_replay.cli", "bbs_replay.sim", "bbs_replay.replay")):
+    if module.startswith(
+        ("bbs_replay.cli", "bbs_replay.sim", "bbs_replay.replay", "bbs_replay.fleet")
+    ):
         return ".".join(module.split(".")[:2])
     if module.startswith("bbs_replay"):
         return "core"
@@ -94,6 +96,8 @@ FORBIDDEN = {
     ),
     "bbs_replay.replay": ("recorders", "analyzers", "bbs_replay.sim", "bbs_replay.cli", "click"),
     "bbs_replay.sim": ("recorders", "analyzers", "bbs_replay.cli", "click"),
+    # fleet runs the whole pipeline (simulation, recorder, analyzers) many times, below the CLI
+    "bbs_replay.fleet": ("bbs_replay.cli", "click"),
     "recorders": ("analyzers", "bbs_replay.replay", "bbs_replay.sim", "bbs_replay.cli", "click"),
     "analyzers": ("recorders", "bbs_replay.cli", "click"),
 }

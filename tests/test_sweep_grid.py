@@ -93,3 +93,17 @@ def test_the_grid_is_policy_then_setting_then_seed_with_stable_ids() -> None:
     assert len({r.run_id for r in runs}) == 8
     assert [r.run_id for r in Grid.build(sc, [0, 1], ["weighted", "priority_wta"], sweeps).runs()
             ] == [r.run_id for r in runs]  # fmt: skip
+
+
+def test_a_logs_scenario_naming_a_module_policy_is_not_imported_without_trust() -> None:
+    from types import SimpleNamespace
+
+    from bbs_replay.errors import PolicyError
+    from bbs_replay.fleet import scenario_of
+
+    text = load_scenario("default").text.replace(
+        'policy = "weighted"', 'policy = "no_such_module_xyz:fuse"'
+    )
+    log = SimpleNamespace(config=SimpleNamespace(scenario=text))
+    with pytest.raises(PolicyError, match="never imported"):
+        scenario_of(log, "x.mcap")

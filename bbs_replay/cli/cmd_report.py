@@ -86,7 +86,8 @@ def report_cmd(
         from .report_many import report_many_cmd
 
         report_many_cmd(log_paths, policies, effectors, start_off, end_off, not no_shapley,
-                        fmt, output, fleet_table, workers, scheduler)  # fmt: skip
+                        fmt, output, fleet_table, workers, scheduler,
+                        trust_log_policy)  # fmt: skip
         return
     log_path = Path(log_paths[0])
     log = load(log_path)

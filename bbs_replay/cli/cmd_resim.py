@@ -11,7 +11,7 @@ from ..errors import BBSError
 from . import main
 from .missions import MISSION_HEADER, mission_row
 from .output import check_parent, dump_json, format_option, text_table, write_table
-from .whatif_options import what_if_options
+from .params import build_what_if, trust_option, what_if_options
 
 MISSION_KEYS = ("buoys_passed", "buoys_total", "buoys_missed", "collisions", "docked",
                 "time_to_finish_s", "min_clearance_m", "path_length_m")  # fmt: skip
@@ -26,7 +26,7 @@ MISSION_KEYS = ("buoys_passed", "buoys_total", "buoys_missed", "collisions", "do
     metavar="P",
     help="Policy to re-simulate under (repeatable). Default: the log's live policy.",
 )
-@what_if_options()
+@what_if_options
 @click.option(
     "-o",
     "--output",
@@ -43,12 +43,14 @@ MISSION_KEYS = ("buoys_passed", "buoys_total", "buoys_missed", "collisions", "do
     help="Write the table here (csv, parquet) instead of stdout.",
 )
 @format_option()
+@trust_option
 def resim_cmd(
     log_path: Path,
     policies: tuple[str, ...],
     output: Path | None,
     table_path: Path | None,
     fmt: str,
+    trust_log_policy: bool,
     **what_if_args: Any,
 ) -> None:
     """Re-simulate LOG.mcap closed-loop (its scenario, seed and duration, from its bbs.run
@@ -57,22 +59,24 @@ def resim_cmd(
     from recorders.reader import load
     from recorders.recorder import McapRecorder
 
-    from .. import get_policy
     from ..fleet import resimulate_log, scenario_of
-    from .cmd_replay import build_what_if
+    from ..policies import get_policy, logged_policy
 
-    what_if = build_what_if(**what_if_args)  # the options of what_if_options()
+    what_if = build_what_if(**what_if_args)  # the options of what_if_options
     if fmt == "parquet" and table_path is None:
         raise BBSError("--format parquet needs --table FILE")
     if table_path is not None:
         check_parent(table_path, "--table")
     log = load(log_path)
-    pols = [get_policy(p).name for p in dict.fromkeys(policies)] or [log.config.policy]
+    pols = [get_policy(p).name for p in dict.fromkeys(policies)] or [
+        logged_policy(log.config.policy, trust=trust_log_policy).name
+    ]
     if output is not None:
         if len(pols) > 1:
             raise BBSError("-o writes one log: give one --policy with it")
         check_parent(output, "-o")
-    scenario_of(log, str(log_path))  # not a simulated log: fail before any run
+    # not a simulated log, or one whose scenario names an untrusted module: fail before any run
+    scenario_of(log, str(log_path), trust=trust_log_policy)
     if log.recovered:
         click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
     live = dict(log.mission or {})
@@ -86,6 +90,7 @@ def resim_cmd(
             if output is None
             else (lambda geo: McapRecorder(output, geometry=geo)),
             what=str(log_path),
+            trust=trust_log_policy,
         )
         rows.append(_row("resim", p, res.mission))
     if fmt == "json":

@@ -23,6 +23,7 @@ def report_many_cmd(
     fleet_table: bool,
     workers: int | None,
     scheduler: str | None,
+    trust_log_policy: bool = False,
 ) -> None:
     from ..fleet import find_logs, make_executor, report_many
 
@@ -34,7 +35,7 @@ def report_many_cmd(
         rep = report_many(
             paths, policies=policies, effectors=list(dict.fromkeys(effectors)),
             start_off_ns=start_off_ns, end_off_ns=end_off_ns, shapley=shapley,
-            executor=executor,
+            executor=executor, trust_log_policy=trust_log_policy,
         )  # fmt: skip
     finally:
         executor.close()

@@ -76,17 +76,16 @@ def report_many(
     end_off_ns: int | None = None,
     shapley: bool = True,
     executor: Executor | None = None,
+    trust_log_policy: bool = False,
 ) -> dict[str, Any]:
     """The many-log report as plain data (``docs/json-outputs.md``, ``bbs report`` over
     several logs). A log that cannot be read is an entry of ``errors``, not a failure."""
-    from .. import get_policy
+    from ..policies import get_policy
 
     for p in policies:
         get_policy(p)  # an unknown policy fails before any work
-    jobs = [
-        ReportJob(p, tuple(policies), tuple(effectors), start_off_ns, end_off_ns, shapley)
-        for p in paths
-    ]
+    opts = (tuple(policies), tuple(effectors), start_off_ns, end_off_ns, shapley)
+    jobs = [ReportJob(p, *opts, trust_log_policy) for p in paths]
     results: dict[int, Outcome] = {}
     run_all(executor or InProcess(), report_log, jobs, lambda o: results.__setitem__(o.index, o))
     logs: list[dict[str, Any]] = []

@@ -18,26 +18,35 @@ closed loop.
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
 from ..components import Behavior
 from ..errors import ConfigError
+from ..policies import logged_policy
 from ..replay import WhatIf
 from ..sim import Scenario, SimSetup, build, parse_scenario
 from ..sinks import RunSummary, Sink
 from ..vote import Ballot
 
 
-def scenario_of(log: Any, what: str = "the log") -> Scenario:
-    """The scenario a simulated log was recorded from (``bbs.run`` ``scenario``)."""
+def scenario_of(log: Any, what: str = "the log", *, trust: bool = False) -> Scenario:
+    """The scenario a simulated log was recorded from (``bbs.run`` ``scenario``). The policy
+    the scenario names is a log's name: never imported unless ``trust`` (design §5)."""
     text = getattr(log.config, "scenario", "") or ""
     if not text.strip():
         raise ConfigError(
             f"{what} holds no scenario in its bbs.run metadata: only simulated runs "
             "can be re-simulated"
         )
+    try:
+        meta = tomllib.loads(text).get("scenario", {})
+    except tomllib.TOMLDecodeError:
+        meta = {}  # parse_scenario says what is wrong
+    if isinstance(meta, dict) and isinstance(meta.get("policy"), str):
+        logged_policy(meta["policy"], trust=trust)
     return parse_scenario(text, source=f"{what} (bbs.run scenario)")
 
 
@@ -150,14 +159,18 @@ def resimulate_log(
     what_if: WhatIf | None = None,
     geometry_sink: Callable[[dict[str, Any]], Sink] | None = None,
     what: str = "the log",
+    trust: bool = False,
 ) -> Resimulated:
     """Re-simulate a simulated log from its own metadata: its scenario, seed and duration,
-    under ``policy`` (default: the log's live policy)."""
+    under ``policy`` (the caller's name; default: the log's live policy, which is imported
+    only with ``trust``)."""
     cfg = log.config
+    if policy is None:
+        policy = logged_policy(cfg.policy, trust=trust).name
     return resimulate(
-        scenario_of(log, what),
+        scenario_of(log, what, trust=trust),
         seed=int(cfg.seed),
-        policy=policy if policy is not None else cfg.policy,
+        policy=policy,
         what_if=what_if,
         duration_ns=int(cfg.duration_ns),
         geometry_sink=geometry_sink,

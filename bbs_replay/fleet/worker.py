@@ -37,7 +37,8 @@ def influence_columns(log: Any) -> dict[str, float | None]:
 
     if not log.outputs.height:  # a run too short for one effector tick has no influence
         return {}
-    rep = build_report(log, shapley=False, with_seed_claim=False)
+    # the run's policy is the one the sweep's user named, not a name read from a file
+    rep = build_report(log, shapley=False, with_seed_claim=False, trust_log_policy=True)
     out: dict[str, float | None] = {}
     for r in rep["rows"]:
         for k in INFLUENCE_KEYS:
@@ -127,6 +128,7 @@ class ReportJob:
     start_off_ns: int | None = None
     end_off_ns: int | None = None
     shapley: bool = True
+    trust_log_policy: bool = False
 
 
 def report_log(job: ReportJob) -> dict[str, Any]:
@@ -144,6 +146,7 @@ def report_log(job: ReportJob) -> dict[str, Any]:
         effectors=list(job.effectors) or None,
         shapley=job.shapley,
         with_seed_claim=False,
+        trust_log_policy=job.trust_log_policy,
     )
     return {
         "log": job.path,
