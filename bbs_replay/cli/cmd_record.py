@@ -125,13 +125,4 @@ def run_recorded(
 ) -> RunSummary:
     """Run a simulation ``setup`` (``bbs_replay.sim.build``) with ``rec`` as its sink;
     ``stop`` ends it early (see ``bbs_replay.stop``)."""
-    return setup.agent.run(  # type: ignore[no-any-return]
-        setup.duration_ns if duration_ns is None else duration_ns,
-        seed=setup.seed,
-        sinks=[rec],
-        world=setup.world,
-        physics_period_ns=setup.physics_period_ns,
-        scenario=setup.scenario.text,
-        progress=progress,
-        stop=stop,
-    )
+    return setup.run(duration_ns, [rec], progress, stop)  # type: ignore[no-any-return]

@@ -20,6 +20,7 @@ from ..components import Effector
 from ..fusion import Idle
 from ..records import EffectorOutput
 from ..sinks import RunSummary, Sink
+from ..stop import StopFlag
 from ..timeutil import hz, millis
 from .behaviors import AvoidObstacle, Cruise, Dock, KeepInCanal, TrackBuoy, Wander
 from .scenario import Config, Scenario, load_scenario, parse_scenario, scenario_names
@@ -57,9 +58,10 @@ class SimSetup:
         duration_ns: int | None = None,
         sinks: Iterable[Sink] = (),
         progress: Callable[[int], None] | None = None,
+        stop: StopFlag | None = None,
     ) -> RunSummary:
         """Run the agent against the world for ``duration_ns`` (default: the scenario's;
-        the run also ends shortly after the boat docks)."""
+        the run also ends shortly after the boat docks, or when ``stop`` is set)."""
         return self.agent.run(
             self.duration_ns if duration_ns is None else duration_ns,
             seed=self.seed,
@@ -68,6 +70,7 @@ class SimSetup:
             physics_period_ns=self.physics_period_ns,
             scenario=self.scenario.text,
             progress=progress,
+            stop=stop,
         )
 
 
