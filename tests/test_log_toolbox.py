@@ -350,7 +350,12 @@ FORMAT_ARGS: dict[str, list[str]] = {
     "replay": ["{log}"],
     "report": ["{log}", "--no-shapley"],
     "policies": [],
+    "resim": ["{log}"],
+    "sweep": ["-o", "{tmp}/sweep", "--seeds", "0", "--duration", "2s", "--workers", "0",
+              "--no-influence"],
 }
+#: where a command writes a parquet table (resim's -o is the re-simulated log)
+TABLE_FLAG = {"resim": "--table"}
 
 
 def test_every_format_choice_of_every_command_works(sim_log: Path, tmp_path: Path) -> None:
@@ -361,13 +366,17 @@ def test_every_format_choice_of_every_command_works(sim_log: Path, tmp_path: Pat
         assert cmd in FORMAT_ARGS, f"bbs {cmd} has --format: add it to FORMAT_ARGS"
         assert isinstance(opt.type, click.Choice)
         for choice in opt.type.choices:
-            args = [a.format(log=sim_log) for a in FORMAT_ARGS[cmd]] + ["--format", str(choice)]
-            if choice == "parquet":
-                args += ["-o", str(tmp_path / f"{cmd}.parquet")]
+            args = [a.format(log=sim_log, tmp=tmp_path) for a in FORMAT_ARGS[cmd]]
+            args += ["--format", str(choice)]
+            table = tmp_path / f"{cmd}.parquet"
+            if choice == "parquet" and cmd == "sweep":  # the sweep writes OUT/summary.parquet
+                table = tmp_path / "sweep" / "summary.parquet"
+            elif choice == "parquet":
+                args += [TABLE_FLAG.get(cmd, "-o"), str(table)]
             res = run(cmd, *args)
             assert res.exit_code == 0, (cmd, choice, res.output)
             if choice == "parquet":
-                assert pl.read_parquet(tmp_path / f"{cmd}.parquet").height > 0
+                assert pl.read_parquet(table).height > 0
             elif choice in ("json",):
                 json.loads(res.stdout)
             elif choice == "jsonl":

@@ -19,10 +19,20 @@ from ..replay.whatif import WhatIfError
 from ..stop import Stopped
 
 
+class _UsageLine(click.ClickException):
+    """A bad option or argument as one line (click's own usage error prints four), with
+    click's usage exit status, 2."""
+
+    exit_code = 2
+
+
 class _Group(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
+        except click.UsageError as err:
+            where = f"bbs {err.ctx.info_name}" if err.ctx and err.ctx.info_name else "bbs"
+            raise _UsageLine(f"{err.format_message()} (see {where} --help)") from err
         except WhatIfError as err:  # the library names the field; the user typed a flag
             from .params import what_if_message
 
@@ -59,7 +69,9 @@ def _register() -> None:
         cmd_record,
         cmd_replay,
         cmd_report,
+        cmd_resim,
         cmd_run,
+        cmd_sweep,
         cmd_view,
     )
 

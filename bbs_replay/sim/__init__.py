@@ -20,6 +20,7 @@ from ..components import Effector
 from ..fusion import Idle
 from ..records import EffectorOutput
 from ..sinks import RunSummary, Sink
+from ..stop import StopFlag
 from ..timeutil import hz, millis
 from .behaviors import AvoidObstacle, Cruise, Dock, KeepInCanal, TrackBuoy, Wander
 from .scenario import Config, Scenario, load_scenario, parse_scenario, scenario_names
@@ -51,6 +52,26 @@ class SimSetup:
     policy: str
     duration_ns: int
     physics_period_ns: int
+
+    def run(
+        self,
+        duration_ns: int | None = None,
+        sinks: Iterable[Sink] = (),
+        progress: Callable[[int], None] | None = None,
+        stop: StopFlag | None = None,
+    ) -> RunSummary:
+        """Run the agent against the world for ``duration_ns`` (default: the scenario's;
+        the run also ends shortly after the boat docks, or when ``stop`` is set)."""
+        return self.agent.run(
+            self.duration_ns if duration_ns is None else duration_ns,
+            seed=self.seed,
+            sinks=sinks,
+            world=self.world,
+            physics_period_ns=self.physics_period_ns,
+            scenario=self.scenario.text,
+            progress=progress,
+            stop=stop,
+        )
 
 
 def build(scenario: Scenario, *, seed: int | None = None, policy: str | None = None) -> SimSetup:
@@ -125,13 +146,4 @@ def simulate(
 ) -> RunSummary:
     """Build and run ``scenario``; ``summary.mission`` holds the world's metrics. The run
     ends at ``duration_ns`` (default: the scenario's) or shortly after the boat docks."""
-    setup = build(scenario, seed=seed, policy=policy)
-    return setup.agent.run(
-        setup.duration_ns if duration_ns is None else duration_ns,
-        seed=setup.seed,
-        sinks=sinks,
-        world=setup.world,
-        physics_period_ns=setup.physics_period_ns,
-        scenario=scenario.text,
-        progress=progress,
-    )
+    return build(scenario, seed=seed, policy=policy).run(duration_ns, sinks, progress)
