@@ -138,7 +138,7 @@ def test_bbs_run_with_a_duration_records_and_ends_by_itself(
     [
         ("mybot", "MODULE:FUNCTION"),
         ("nosuchbot:make", "cannot import module 'nosuchbot'"),
-        ("mybot:missing", "has no function 'missing'"),
+        ("mybot:missing", "has no 'missing'"),
         ("mybot:not_an_agent", "must return an Agent"),
     ],
 )

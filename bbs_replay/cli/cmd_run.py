@@ -79,20 +79,14 @@ def record_realtime(
 
 def load_factory(spec: str) -> tuple[Agent, Any]:
     """Call a user's ``module:function``; it returns an ``Agent`` or ``(Agent, world)``."""
-    from ..policies.registry import import_user_module
+    from ..policies.registry import user_object
 
     mod_name, sep, attr = spec.rpartition(":")
     if not sep or not mod_name or not attr:
         raise ConfigError(f"{spec!r}: name a factory as MODULE:FUNCTION (e.g. mybot:make_agent)")
-    try:
-        module = import_user_module(mod_name)
-    except BaseException as err:  # a module that raises SystemExit must not end the command
-        if isinstance(err, KeyboardInterrupt):
-            raise
-        raise ConfigError(f"{spec}: cannot import module {mod_name!r}: {err}") from err
-    fn = getattr(module, attr, None)
+    fn = user_object(spec, ConfigError, spec)
     if not callable(fn):
-        raise ConfigError(f"{spec}: module {mod_name!r} has no function {attr!r}")
+        raise ConfigError(f"{spec}: {attr!r} in module {mod_name!r} is not a function")
     try:
         made = fn()
     except Exception as err:

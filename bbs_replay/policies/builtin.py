@@ -165,10 +165,18 @@ def _rate_weights(votes: Sequence[Vote]) -> list[float]:
     return share
 
 
+def on_counted(
+    live: Sequence[Vote], weigh: Callable[[list[Vote]], Sequence[float]]
+) -> list[float]:
+    """Per live vote, the weight ``weigh`` gives it among the counted votes (0 for a vote
+    Equation 1 does not count); the attribution functions below share it."""
+    counted = _counted(live)
+    w = dict(zip(map(id, counted), weigh(counted), strict=True))
+    return [w.get(id(v), 0.0) for v in live]
+
+
 def _rate_attribution(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
-    counted = {id(v): w for v, w in zip(_counted(live), _rate_weights(_counted(live)),
-                                        strict=True)}  # fmt: skip
-    return [counted.get(id(v), 0.0) for v in live]
+    return on_counted(live, _rate_weights)
 
 
 @policy(
@@ -289,8 +297,11 @@ def _median_picks(votes: Sequence[Vote]) -> tuple[float, list[tuple[Vote, float]
 
 
 def _median_attribution(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
-    share = {id(v): w for v, w in _median_picks(_counted(live))[1]}
-    return [share.get(id(v), 0.0) for v in live]
+    def weigh(votes: list[Vote]) -> list[float]:
+        share = {id(v): w for v, w in _median_picks(votes)[1]}
+        return [share.get(id(v), 0.0) for v in votes]
+
+    return on_counted(live, weigh)
 
 
 @policy(
@@ -335,11 +346,12 @@ def make_decay(settings: Mapping[str, float | int]) -> Policy:
         )
 
     def weights(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
-        counted = _counted(live)
-        w = dict(zip(map(id, counted), _decay_weights(counted, ctx.t_ns, tau), strict=True))
-        if not any(x > 0.0 for x in w.values()):  # the fallback: the plain mean's weights
-            w = dict.fromkeys(w, 1.0)
-        return [w.get(id(v), 0.0) for v in live]
+        def weigh(votes: list[Vote]) -> list[float]:
+            w = _decay_weights(votes, ctx.t_ns, tau)
+            # the fallback (all weights 0): the plain mean's equal weights
+            return w if any(x > 0.0 for x in w) else [1.0] * len(votes)
+
+        return on_counted(live, weigh)
 
     return Policy(
         "decay", decay, "weighted, each vote's weight decaying exponentially with its age",
@@ -418,10 +430,7 @@ def make_damn(settings: Mapping[str, float | int]) -> Policy:
         )
 
     def weights(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) -> list[float]:
-        counted = _counted(live)
-        sup = _damn_pick(counted, ctx.lo, ctx.hi, step, sigma)[1]
-        w = {id(v): x for v, x in zip(counted, sup, strict=True)}
-        return [w.get(id(v), 0.0) for v in live]
+        return on_counted(live, lambda votes: _damn_pick(votes, ctx.lo, ctx.hi, step, sigma)[1])
 
     return Policy(
         "damn", damn, "command voting (DAMN): Gaussian kernels over candidate commands, the best",

@@ -22,7 +22,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, TypeVar
 
-from ..errors import ConfigError, PolicyError
+from ..errors import BBSError, ConfigError, PolicyError
 from ..fusion import NAME_RE
 from .base import LiveRule, Param, Policy
 
@@ -92,18 +92,7 @@ def get_policy(spec: str) -> Policy:
         base, _, text = spec.partition(":")
         return configured(_REGISTRY[base], text)
     if ":" in spec:
-        mod_name, _, attr = spec.rpartition(":")
-        try:
-            module = import_user_module(mod_name)
-        except BaseException as err:  # a module that raises SystemExit must not end a command
-            if isinstance(err, KeyboardInterrupt):
-                raise
-            raise PolicyError(f"policy {spec!r}: cannot import module {mod_name!r}: {err}") from err
-        try:
-            obj = getattr(module, attr)
-        except AttributeError as err:
-            raise PolicyError(f"policy {spec!r}: module {mod_name!r} has no {attr!r}") from err
-        return _as_policy(spec, obj)
+        return _as_policy(spec, user_object(spec, PolicyError, f"policy {spec!r}"))
     for ep in entry_points(group=ENTRY_POINT_GROUP, name=spec):
         try:
             return _as_policy(spec, ep.load())
@@ -170,6 +159,23 @@ def _param_value(policy: str, p: Param, raw: str) -> float | int:
             f"<= {format_param(p, p.hi)}"
         )
     return value
+
+
+def user_object(spec: str, error: type[BBSError], label: str) -> object:
+    """The object a user names as ``MODULE:NAME`` (the module found as
+    :func:`import_user_module` says); ``error(label: ...)`` when it cannot be had. A module
+    that raises, even ``SystemExit``, is that error, never the end of the command."""
+    mod_name, _, attr = spec.rpartition(":")
+    try:
+        module = import_user_module(mod_name)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as err:
+        raise error(f"{label}: cannot import module {mod_name!r}: {err}") from err
+    try:
+        return getattr(module, attr)
+    except AttributeError as err:
+        raise error(f"{label}: module {mod_name!r} has no {attr!r}") from err
 
 
 def import_user_module(mod_name: str) -> ModuleType:
