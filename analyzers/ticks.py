@@ -141,7 +141,8 @@ def _generic(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
     mode = np.empty(n, dtype=np.int8)
     clamped = np.empty(n, dtype=bool)
     for tk in generic_ticks(votes, ticks, spec, pol, p_max=prep.p_max,
-                            supersede=pol.uses_supersede(prep.supersede)):  # fmt: skip
+                            supersede=pol.uses_supersede(prep.supersede),
+                            env=prep.env.get(effector)):  # fmt: skip
         i, live, m = tk.index, tk.live, tk.mode
         value[i], mode[i], clamped[i] = tk.value, int(m), tk.clamped
         for vote in live:

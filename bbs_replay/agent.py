@@ -17,7 +17,7 @@ from __future__ import annotations
 import heapq
 import random
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Protocol
 
 from ._version import __version__
@@ -46,11 +46,18 @@ class Agent:
     """Sensors, behaviors and effectors, fused by one policy.
 
     ``policy`` is a registry name (see ``bbs policies``) or ``module:function``; ``supersede``
-    gives one vote slot per behavior and effector (design §2).
+    gives one vote slot per behavior and effector (design §2). ``policy_params`` maps a
+    policy name to the parameters that policy reads from ``FuseContext.params`` (recorded in
+    the agent JSON, so a replay under that policy reads the same ones).
     """
 
     def __init__(
-        self, *, p_max: float = 100.0, policy: str = "weighted", supersede: bool = True
+        self,
+        *,
+        p_max: float = 100.0,
+        policy: str = "weighted",
+        supersede: bool = True,
+        policy_params: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
         if not (isinstance(p_max, int | float) and 0 < p_max < float("inf")):
             raise ConfigError(f"p_max must be a finite number > 0, got {p_max!r}")
@@ -59,6 +66,7 @@ class Agent:
         # a policy with parameters is recorded by its canonical name (decay:tau=0.1s)
         self.policy_name = self.policy.name if self.policy.settings else policy
         self.supersede = supersede
+        self.policy_params = {k: dict(v) for k, v in (policy_params or {}).items()}
         self.sensors: dict[str, Sensor] = {}
         self.behaviors: dict[str, Behavior] = {}
         self.effectors: dict[str, Effector] = {}
@@ -82,7 +90,10 @@ class Agent:
     def describe(self) -> dict[str, Any]:
         """The ``agent`` JSON of the run metadata: every component with its schedule."""
         comps = [*self.sensors.values(), *self.behaviors.values(), *self.effectors.values()]
-        return {"p_max": self.p_max, "components": [c.describe() for c in comps]}
+        out: dict[str, Any] = {"p_max": self.p_max, "components": [c.describe() for c in comps]}
+        if self.policy_params:
+            out["policy_params"] = self.policy_params
+        return out
 
     def enable(self, name: str) -> None:
         """Switch a behavior on (during a run: from now on, with an ``enabled`` event)."""
@@ -141,14 +152,15 @@ class Agent:
             self._run = None
 
     def check(self) -> None:
-        """Refuse an agent that cannot run: no effector, or a behavior using an unknown
-        sensor."""
+        """Refuse an agent that cannot run: no effector, or a behavior or effector using an
+        unknown sensor."""
         if not self.effectors:
             raise ConfigError("the agent has no effector")
-        for b in self.behaviors.values():
-            missing = [s for s in b.sensors if s not in self.sensors]
+        readers: list[Behavior | Effector] = [*self.behaviors.values(), *self.effectors.values()]
+        for c in readers:
+            missing = [s for s in c.sensors if s not in self.sensors]
             if missing:
-                raise ConfigError(f"behavior {b.name!r} uses unknown sensor(s) {missing}")
+                raise ConfigError(f"{c.kind} {c.name!r} uses unknown sensor(s) {missing}")
 
 
 class RunState:
@@ -206,7 +218,16 @@ class RunState:
             )
             for e in self.effectors
         }
-        self.ctx = {e.name: FuseContext(0, agent.p_max, e.name, e.lo, e.hi) for e in self.effectors}
+        params = agent.policy_params.get(policy.name, {})
+        ranks = {b.name: b.rank for b in self.behaviors if b.rank is not None}
+        self.ctx = {
+            e.name: FuseContext(0, agent.p_max, e.name, e.lo, e.hi, params=params, ranks=ranks)
+            for e in self.effectors
+        }
+        self.effector_index = {e.name: i for i, e in enumerate(self.effectors)}
+        # event-driven effectors: the instant of their pending tick, and its trigger
+        self.pending_tick: dict[str, int] = {}
+        self.trigger: dict[str, Vote] = {}
         self.rngs = {
             c.name: random.Random(f"{seed}/{c.kind}/{c.name}")
             for c in (*self.sensors, *self.behaviors, *self.effectors)
@@ -294,6 +315,8 @@ class RunState:
                 (_EFFECTOR, self.effectors),
             ):
                 for i, c in enumerate(comps):
+                    if isinstance(c, Effector) and c.event_driven:
+                        continue  # ticks on arrivals (see arrive)
                     self.push(self.activation(c, 0), cls, i, 0)
             stopped_early = False
             step = max(1, (self.end_ns - self.base) // 100)
@@ -316,7 +339,13 @@ class RunState:
                     self.arrive(t, payload)
                 elif cls == _EFFECTOR:
                     e = self.effectors[key]
-                    e.apply(self.tick(t, e, e.last.value if e.last is not None else None))
+                    last = e.last.value if e.last is not None else None
+                    if payload < 0:  # an event-driven effector's tick on arrivals
+                        out = self.event_tick(t, e, last)
+                        if out is not None:
+                            e.apply(out)
+                        continue
+                    e.apply(self.tick(t, e, last))
                     self.push(self.activation(e, payload + 1), cls, key, payload + 1)
                 elif cls == _BEHAVIOR:
                     b = self.behaviors[key]
@@ -435,20 +464,49 @@ class RunState:
         self.summary.votes += 1
         for s in self.sinks:
             s.vote(vote)
+        if self.agent.effectors[vote.effector].event_driven:
+            # one tick per instant, after every arrival of that instant (ticks sort after
+            # arrivals at equal times); its trigger is the latest of them
+            self.trigger[vote.effector] = vote
+            if self.pending_tick.get(vote.effector) != t:
+                self.pending_tick[vote.effector] = t
+                self.push(t, _EFFECTOR, self.effector_index[vote.effector], -1)
 
     def tick(self, t: int, e: Effector, last: float | None) -> EffectorOutput:
         """Fuse ``e``'s live votes at ``t`` (``last``: its previous output, for the idle
         rule), send the output to the sinks and return it; the caller applies it."""
+        fusion, n_live = self.fuse(t, e, None)
+        return self.output(t, e, fusion, n_live, last)
+
+    def event_tick(self, t: int, e: Effector, last: float | None) -> EffectorOutput | None:
+        """An event-driven effector's tick at ``t``, the instant votes arrived (its trigger
+        the latest of them): as :meth:`tick`, but no output when the policy is idle."""
+        fusion, n_live = self.fuse(t, e, self.trigger.get(e.name))
+        if fusion.value is None:
+            return None  # an event-driven effector outputs nothing when its policy is idle
+        return self.output(t, e, fusion, n_live, last)
+
+    def fuse(self, t: int, e: Effector, trigger: Vote | None) -> tuple[Fusion, int]:
+        """The policy's answer for ``e`` at ``t`` and the number of live votes."""
         live = self.live[e.name].live(t)
         ctx = self.ctx[e.name]
         ctx.t_ns = t
+        ctx.trigger = trigger
+        if e.sensors:
+            ctx.readings = {name: self.latest[name] for name in e.sensors}
         try:
             fusion = self.agent.policy.run(live, ctx)
         except PolicyError as err:
             self.fault(e.name, err)
             fusion = Fusion(None, Mode.IDLE)
+        return fusion, len(live)
+
+    def output(
+        self, t: int, e: Effector, fusion: Fusion, n_live: int, last: float | None
+    ) -> EffectorOutput:
+        """Apply the idle rule and the clamp, send the output to the sinks and return it."""
         value, mode, winner, clamped = finish(fusion, e.lo, e.hi, e.idle, last)
-        out = EffectorOutput(e.name, t, value, mode, len(live), winner, clamped)
+        out = EffectorOutput(e.name, t, value, mode, n_live, winner, clamped)
         self.summary.outputs += 1
         for s in self.sinks:
             s.output(out)

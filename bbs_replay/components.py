@@ -35,9 +35,22 @@ class Component(ABC):  # noqa: B024 - abstract by role; the hooks have no-op def
 
     kind: ClassVar[str] = "component"
 
-    def __init__(self, name: str, period_ns: int, *, phase_ns: int = 0, jitter_ns: int = 0):
+    def __init__(
+        self,
+        name: str,
+        period_ns: int,
+        *,
+        phase_ns: int = 0,
+        jitter_ns: int = 0,
+        periodic: bool = True,
+    ):
         if not isinstance(name, str) or not NAME_RE.match(name):
             raise ConfigError(f"{self.kind} name {name!r} must match [a-z][a-z0-9_]*")
+        if not periodic:  # an event-driven effector: no schedule of its own
+            if period_ns != 0 or phase_ns != 0 or jitter_ns != 0:
+                raise ConfigError(f"{self.kind} {name!r}: an event-driven effector has no "
+                                  "period, phase or jitter (give period_ns=None)")  # fmt: skip
+            period_ns, phase_ns, jitter_ns = 1, 0, 0
         for field, value, low in (
             ("period_ns", period_ns, 1),
             ("phase_ns", phase_ns, 0),
@@ -52,7 +65,7 @@ class Component(ABC):  # noqa: B024 - abstract by role; the hooks have no-op def
                 f"{self.kind} {name!r}: jitter_ns ({jitter_ns}) must be < period_ns ({period_ns})"
             )
         self.name = name
-        self.period_ns = period_ns
+        self.period_ns = period_ns if periodic else 0
         self.phase_ns = phase_ns
         self.jitter_ns = jitter_ns
 
@@ -95,6 +108,8 @@ class Behavior(Component):
     ``latency_ns``: a vote cast at ``t`` arrives at the effector at ``t + latency_ns``.
     ``on_fault``: ``"disable"`` (default) or ``"restart"`` (``setup()`` again, at most
     ``max_restarts`` times, then disabled). ``enabled``: whether it starts switched on.
+    ``rank``: its tie-break rank for policies that break priority ties by configuration
+    order, such as ``twist_mux`` (lower first; ``None``: after the ranked ones, by name).
     """
 
     kind: ClassVar[str] = "behavior"
@@ -111,8 +126,11 @@ class Behavior(Component):
         on_fault: Literal["disable", "restart"] = "disable",
         max_restarts: int = 3,
         enabled: bool = True,
+        rank: int | None = None,
     ) -> None:
         super().__init__(name, period_ns, phase_ns=phase_ns, jitter_ns=jitter_ns)
+        if rank is not None and (isinstance(rank, bool) or not isinstance(rank, int)):
+            raise ConfigError(f"behavior {name!r}: rank must be an int or None, got {rank!r}")
         if isinstance(latency_ns, bool) or not isinstance(latency_ns, int) or latency_ns < 0:
             raise ConfigError(
                 f"behavior {name!r}: latency_ns must be an int >= 0, got {latency_ns!r}"
@@ -126,6 +144,7 @@ class Behavior(Component):
         self.on_fault = on_fault
         self.max_restarts = max_restarts
         self.enabled = enabled
+        self.rank = rank
 
     @abstractmethod
     def step(self, t_ns: int, readings: Mapping[str, Reading | None]) -> Iterable[Ballot] | None:
@@ -133,25 +152,34 @@ class Behavior(Component):
         ``self.sensors`` to its latest reading, ``None`` before its first sample."""
 
     def describe(self) -> dict[str, Any]:
-        return {
+        out = {
             **super().describe(),
             "sensors": list(self.sensors),
             "latency_ns": self.latency_ns,
             "on_fault": self.on_fault,
             "enabled": self.enabled,
         }
+        if self.rank is not None:
+            out["rank"] = self.rank
+        return out
 
 
 class Effector(Component):
     """Fuses its live votes each tick, clamps to ``[lo, hi]``, and hands the output to
-    ``apply`` (override it, or pass ``on_output``, to drive hardware or a simulation)."""
+    ``apply`` (override it, or pass ``on_output``, to drive hardware or a simulation).
+
+    ``period_ns=None`` makes it **event-driven**: it has no period and ticks at each instant
+    a vote arrives (once per instant, after every arrival of that instant), like a ROS
+    ``twist_mux`` that publishes only when an input arrives; when its policy is idle at such
+    a tick it outputs nothing (it has no clock on which to hold a value). ``sensors`` names
+    the sensors its policy reads through ``FuseContext.readings`` (e.g. lock topics)."""
 
     kind: ClassVar[str] = "effector"
 
     def __init__(
         self,
         name: str,
-        period_ns: int,
+        period_ns: int | None,
         *,
         lo: float = float("-inf"),
         hi: float = float("inf"),
@@ -159,8 +187,12 @@ class Effector(Component):
         phase_ns: int = 0,
         jitter_ns: int = 0,
         on_output: Any = None,
+        sensors: Iterable[str] = (),
     ) -> None:
-        super().__init__(name, period_ns, phase_ns=phase_ns, jitter_ns=jitter_ns)
+        super().__init__(name, 0 if period_ns is None else period_ns, phase_ns=phase_ns,
+                         jitter_ns=jitter_ns, periodic=period_ns is not None)  # fmt: skip
+        self.trigger = "period" if period_ns is not None else "arrival"
+        self.sensors = tuple(sensors)
         if not lo <= hi:
             raise ConfigError(f"effector {name!r}: lo ({lo}) must be <= hi ({hi})")
         self.lo = float(lo)
@@ -179,5 +211,14 @@ class Effector(Component):
         if self._on_output is not None:
             self._on_output(output)
 
+    @property
+    def event_driven(self) -> bool:
+        return self.trigger == "arrival"
+
     def describe(self) -> dict[str, Any]:
-        return {**super().describe(), "lo": self.lo, "hi": self.hi, "idle": self.idle.to_json()}
+        out = {**super().describe(), "lo": self.lo, "hi": self.hi, "idle": self.idle.to_json()}
+        if self.event_driven:
+            out["trigger"] = self.trigger
+        if self.sensors:
+            out["sensors"] = list(self.sensors)
+        return out

@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol
 
 from .errors import ConfigError
-from .records import Mode
+from .records import Mode, Reading
 from .vote import Vote
 
 #: the names of components and policies (design §3)
@@ -41,7 +41,21 @@ class Fusion:
 class FuseContext:
     """What a policy may know besides the live votes: the tick time, ``p_max``, the
     effector's name and range, and ``state``, a dict owned by the caller (one per effector and
-    run, empty at the start) for policies that remember, such as ``wta_incumbent``."""
+    run, empty at the start) for policies that remember, such as ``wta_incumbent``.
+
+    Four more fields serve policies that arbitrate like a multiplexer (``twist_mux``); every
+    other policy ignores them, and they are empty unless the log or agent declares them:
+
+    - ``trigger``: for an event-driven effector (one that ticks on arrivals, no period), the
+      vote whose arrival caused this tick (the latest to arrive at ``t_ns``); ``None`` at a
+      periodic tick, or at a replayed tick with no arrival at exactly its time.
+    - ``readings``: the latest reading, at or before ``t_ns``, of each sensor the effector
+      reads (its ``sensors``), ``None`` before the first one: e.g. lock topics.
+    - ``params``: the policy's parameters as the log's agent carries them
+      (``policy_params[<policy name>]``).
+    - ``ranks``: the behaviors' declared tie-break ranks (lower first), for policies that
+      break priority ties by configuration order.
+    """
 
     t_ns: int
     p_max: float
@@ -49,6 +63,10 @@ class FuseContext:
     lo: float = -math.inf
     hi: float = math.inf
     state: dict[str, Any] = field(default_factory=dict)
+    trigger: Vote | None = None
+    readings: Mapping[str, Reading | None] = field(default_factory=dict)
+    params: Mapping[str, Any] = field(default_factory=dict)
+    ranks: Mapping[str, int] = field(default_factory=dict)
 
 
 class FuseFn(Protocol):

@@ -146,6 +146,12 @@ class RealTimeRunner:
         progress: Callable[[int], None] | None = None,
     ) -> None:
         agent.check()
+        event_driven = [e.name for e in agent.effectors.values() if e.event_driven]
+        if event_driven:
+            raise ConfigError(
+                f"effector {event_driven[0]!r} is event-driven (no period): real-time runs "
+                "need periodic effectors; event-driven ones run in simulation (Agent.run)"
+            )
         if not (isinstance(physics_period_ns, int) and physics_period_ns > 0):
             raise ConfigError(f"physics_period_ns must be an int > 0, got {physics_period_ns!r}")
         if not late_tolerance >= 0:

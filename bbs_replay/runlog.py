@@ -102,11 +102,22 @@ class BehaviorSpec:
     latency_ns: int = 0
     on_fault: str = "disable"
     enabled: bool = True
+    #: tie-break rank for policies that break priority ties by configuration order (lower
+    #: first); ``None`` when the agent declares none
+    rank: int | None = None
+
+
+#: an effector's ``trigger``: ticks at its period, or on each instant a vote arrives
+TRIGGERS = ("period", "arrival")
 
 
 @dataclass(frozen=True, slots=True)
 class EffectorSpec:
-    """An effector of the logged agent: its range, idle rule and schedule."""
+    """An effector of the logged agent: its range, idle rule and schedule.
+
+    ``trigger`` is ``"period"`` (ticks every ``period_ns``) or ``"arrival"`` (event-driven:
+    no period, ticks at each instant a vote arrives, and outputs nothing when its policy is
+    idle). ``sensors`` are the sensors its policy reads (``FuseContext.readings``)."""
 
     name: str
     lo: float = -math.inf
@@ -115,6 +126,12 @@ class EffectorSpec:
     period_ns: int = 0
     phase_ns: int = 0
     jitter_ns: int = 0
+    trigger: str = "period"
+    sensors: tuple[str, ...] = ()
+
+    @property
+    def event_driven(self) -> bool:
+        return self.trigger == "arrival"
 
 
 ComponentSpec = SensorSpec | BehaviorSpec | EffectorSpec
@@ -166,6 +183,7 @@ def parse_components(agent: Mapping[str, Any], source: str = "log") -> list[Comp
                 latency_ns=num("latency_ns", int, 0),
                 on_fault=str(c.get("on_fault", "disable")),
                 enabled=bool(c.get("enabled", True)),
+                rank=None if c.get("rank") is None else num("rank", int, 0),
             ))  # fmt: skip
         elif kind == "effector":
             try:
@@ -173,8 +191,15 @@ def parse_components(agent: Mapping[str, Any], source: str = "log") -> list[Comp
             except (BBSError, TypeError, ValueError) as err:
                 raise LogError(f"{where}: idle {c.get('idle')!r} is not "
                                "{'rule': 'hold'|'fixed', 'value': x}") from err  # fmt: skip
+            trigger = c.get("trigger", "period")
+            if trigger not in TRIGGERS:
+                raise LogError(f"{where}: trigger must be 'period' or 'arrival', got {trigger!r}")
+            sensors = c.get("sensors", [])
+            if not isinstance(sensors, list):
+                raise LogError(f"{where}: sensors is not a list")
             out.append(EffectorSpec(name, num("lo", float, -math.inf), num("hi", float, math.inf),
-                                    idle, **sched))  # fmt: skip
+                                    idle, **sched, trigger=str(trigger),
+                                    sensors=tuple(str(x) for x in sensors)))  # fmt: skip
     return out
 
 
@@ -288,6 +313,19 @@ class RunConfig:
 
     def effector_names(self) -> list[str]:
         return list(self.effectors)
+
+    @property
+    def policy_params(self) -> dict[str, dict[str, Any]]:
+        """The agent's ``policy_params``: per policy name, the parameters it reads from
+        ``FuseContext.params`` (empty for a log that declares none)."""
+        raw = self.agent.get("policy_params", {})
+        if not isinstance(raw, Mapping):
+            return {}
+        return {str(k): dict(v) for k, v in raw.items() if isinstance(v, Mapping)}
+
+    def ranks(self) -> dict[str, int]:
+        """The behaviors' declared tie-break ranks (those that declare one)."""
+        return {b.name: b.rank for b in self.behaviors.values() if b.rank is not None}
 
     def behavior_names(self) -> list[str]:
         return list(self.behaviors)

@@ -185,10 +185,11 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
 def _details(c: SensorSpec | BehaviorSpec | EffectorSpec) -> dict[str, Any]:
     """What the reader took from the agent JSON, per kind: how the log was read."""
     if isinstance(c, EffectorSpec):
-        return {"lo": c.lo, "hi": c.hi, "idle": {"rule": c.idle.rule, "value": c.idle.value}}
+        return {"lo": c.lo, "hi": c.hi, "idle": {"rule": c.idle.rule, "value": c.idle.value},
+                "trigger": c.trigger, "sensors": list(c.sensors)}  # fmt: skip
     if isinstance(c, BehaviorSpec):
         return {"latency_ns": c.latency_ns, "on_fault": c.on_fault, "enabled": c.enabled,
-                "sensors": list(c.sensors)}  # fmt: skip
+                "sensors": list(c.sensors), "rank": c.rank}  # fmt: skip
     return {"fields": dict(c.fields)}
 
 

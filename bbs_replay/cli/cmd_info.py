@@ -110,8 +110,9 @@ def render_text(info: dict[str, Any]) -> str:
                 lines.append(f"{what}: {sum(counts.values()):,} ({parts})")
         lines.append("")
         rows = [
-            [x["name"], x["kind"], _fmt_rate(x["rate_hz"]), str(x["messages"]),
-             _fmt_rate(x["measured_rate_hz"]), details(x)]
+            [x["name"], x["kind"],
+             "on arrival" if x.get("trigger") == "arrival" else _fmt_rate(x["rate_hz"]),
+             str(x["messages"]), _fmt_rate(x["measured_rate_hz"]), details(x)]
             for x in info["components"]
         ]  # fmt: skip
         lines.append(text_table(rows, ["component", "kind", "rate_hz", "messages", "msg/s",

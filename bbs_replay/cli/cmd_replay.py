@@ -16,7 +16,16 @@ from ..runlog import RunLog
 from ..timeutil import to_seconds
 from . import main
 from .output import check_parent, dump_json, format_option, output_option, text_table, write_table
-from .params import build_what_if, resolve_window, trust_option, what_if_options, window_options
+from .params import (
+    build_what_if,
+    parse_ticks,
+    resolve_window,
+    ticks_label,
+    ticks_option,
+    trust_option,
+    what_if_options,
+    window_options,
+)
 
 
 def run_replay(
@@ -26,6 +35,7 @@ def run_replay(
     effectors: list[str] | None,
     engine: Any,
     window: tuple[int | None, int | None] = (None, None),
+    ticks: str | int = "logged",
 ) -> tuple[list[dict[str, Any]], list[pl.DataFrame]]:
     """Compare rows and per-tick series, one per (effector, policy). With a ``window``
     (absolute log times ``[start, end)``) the whole log is re-fused, so that everything
@@ -42,13 +52,14 @@ def run_replay(
     # rows carry each policy's own name
     resolved = list({p.name: p for p in policies}.values())
     order = {p.name: i for i, p in enumerate(resolved)}
-    prepared = prepare(log, what_if, effectors)
+    prepared = prepare(log, what_if, effectors, ticks=ticks)
     for pol in resolved:
         replayed = replay_log(log, pol, engine=engine, prepared=prepared)
         for eff, full in replayed.items():
             rep = full if window == (None, None) else full.window(start, end)
             live = outputs.get(eff, log.outputs.clear())
-            rows.append(compare(live, rep))
+            rows.append(compare(live, rep, ticks_from=ticks_label(ticks),
+                                event_driven=prepared.specs[eff].event_driven))  # fmt: skip
             frames.append(series(live, rep))
     rows.sort(key=lambda r: (r["effector"], order[r["policy"]]))
     return rows, frames
@@ -70,6 +81,7 @@ def run_replay(
 @window_options
 @what_if_options
 @trust_option
+@ticks_option
 @click.option(
     "--series",
     "series_path",
@@ -97,6 +109,7 @@ def replay_cmd(
     fmt: str,
     output: Path | None,
     trust_log_policy: bool,
+    ticks: str,
     **what_if_opts: Any,
 ) -> None:
     """Re-fuse the votes of LOG.mcap under other policies and compare with the live outputs.
@@ -107,12 +120,14 @@ def replay_cmd(
     from recorders.reader import load
 
     what_if = build_what_if(**what_if_opts)
+    tick_choice = parse_ticks(ticks)
     log = load(log_path)
     # the user's names may be module:function; the log's own name is data (design §5)
     pols = ([get_policy(p) for p in dict.fromkeys(policies)] if policies
             else [logged_policy(log.config.policy, trust=trust_log_policy)])  # fmt: skip
     window = resolve_window(log, start, end)
-    rows, frames = run_replay(log, pols, what_if, list(effectors) or None, engine, window)
+    rows, frames = run_replay(log, pols, what_if, list(effectors) or None, engine, window,
+                              tick_choice)  # fmt: skip
     if series_path is not None:
         _write_series(pl.concat(frames, how="vertical") if frames else pl.DataFrame(),
                       series_path)  # fmt: skip
@@ -132,13 +147,15 @@ def replay_cmd(
             "open_loop": True,
             "note": OPEN_LOOP_NOTE,
             "what_if": what_if.describe(),
+            "ticks": ticks_label(tick_choice),
             "recovered": log.recovered,
             "window": None if window == (None, None) else {
                 "start_ns": window[0], "end_ns": window[1]},
             "rows": rows,
         }, output)  # fmt: skip
     elif fmt == "text":
-        click.echo(render_text(str(log_path), log.config.policy, what_if, rows, window), nl=False)
+        click.echo(render_text(str(log_path), log.config.policy, what_if, rows, window,
+                               ticks_label(tick_choice)), nl=False)  # fmt: skip
     else:
         flat = []
         for r in rows:
@@ -164,6 +181,7 @@ def render_text(
     what_if: WhatIf,
     rows: list[dict[str, Any]],
     window: tuple[int | None, int | None] = (None, None),
+    ticks: str = "logged",
 ) -> str:
     lines = [f"replay of {path} (live policy: {live_policy})"]
     if window != (None, None):
@@ -175,9 +193,32 @@ def render_text(
         )
     if not what_if.is_empty():
         lines.append("what-if: " + "; ".join(what_if.describe()))
+    if ticks != "logged":
+        lines += [f"ticks: {ticks} (not the logged ones: no per-tick comparison with live)",
+                  "", unaligned_table(rows), ""]  # fmt: skip
+        lines += textwrap.wrap("note: " + OPEN_LOOP_NOTE + ".", 100)
+        return "\n".join(lines) + "\n"
     lines += ["", replay_table(rows), ""]
     lines += textwrap.wrap("note: " + OPEN_LOOP_NOTE + ".", 100)
     return "\n".join(lines) + "\n"
+
+
+def unaligned_table(rows: list[dict[str, Any]]) -> str:
+    """Rows replayed at other ticks than the logged ones: counts, and whether the outputs
+    are the live ones."""
+    table = []
+    for r in rows:
+        m = r["modes"]
+        same = r["matches_live"]
+        table.append([
+            r["effector"], r["policy"], str(r["ticks"]), str(r["published"]),
+            str(sum(r["live_modes"].values())),
+            "-" if same is None else ("yes" if same else "no"),
+            f"{m['FUSED']}/{m['OVERRIDE']}/{m['FALLBACK']}/{m['IDLE']}",
+        ])  # fmt: skip
+    header = ["effector", "policy", "ticks", "outputs", "live outputs", "same as live",
+              "modes F/O/B/I"]  # fmt: skip
+    return text_table(table, header)
 
 
 def replay_table(rows: list[dict[str, Any]]) -> str:

@@ -78,6 +78,51 @@ def window_options(fn: F) -> F:
     )(fn)  # fmt: skip
 
 
+_HZ_RE = re.compile(r"\s*(\d+(?:\.\d*)?(?:[eE][-+]?\d+)?)\s*hz\s*\Z", re.IGNORECASE)
+
+
+def parse_ticks(text: str, *, what: str = "--ticks") -> str | int:
+    """``logged``, ``arrivals``, a rate (``50hz``) or a period (``20ms``): what
+    :func:`bbs_replay.replay.prepare` takes as ``ticks`` (a rate or period as ns)."""
+    t = text.strip().lower()
+    if t in ("logged", "arrivals"):
+        return t
+    m = _HZ_RE.match(t)
+    if m:
+        hz = float(m.group(1))
+        if not 0 < hz < 1e9:
+            raise click.BadParameter(f"{what}: {text!r} is not a rate between 0 and 1 GHz")
+        return max(1, round(1e9 / hz))
+    try:
+        period = parse_duration_ns(t, what=what)
+    except click.BadParameter:
+        raise click.BadParameter(
+            f"{what}: {text!r} is not logged, arrivals, a rate (50hz) or a period (20ms)"
+        ) from None
+    if period <= 0:
+        raise click.BadParameter(f"{what}: the period must be > 0, got {text!r}")
+    return period
+
+
+def ticks_label(ticks: str | int) -> str:
+    """How a replay row names its ticks: ``logged``, ``arrivals``, ``period_ns=N``."""
+    return ticks if isinstance(ticks, str) else f"period_ns={ticks}"
+
+
+def ticks_option(fn: F) -> F:
+    """``--ticks``: where to fuse (the logged ticks by default)."""
+    opt = click.option(
+        "--ticks",
+        "ticks",
+        default="logged",
+        show_default=True,
+        metavar="WHEN",
+        help="Fuse at the logged ticks, at each vote arrival ('arrivals': an event-driven "
+        "effector's own schedule), or at a rate or period (50hz, 20ms).",
+    )
+    return opt(fn)
+
+
 def parse_assignments(
     items: tuple[str, ...], *, what: str, allow_bare: bool = False
 ) -> dict[str, str]:

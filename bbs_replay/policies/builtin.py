@@ -15,6 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 from ..fusion import FuseContext, Fusion, bound, plain_mean, top_vote
 from ..records import Mode
 from ..vote import Vote
+from . import twist_mux as twist_mux  # registers ``twist_mux`` (its own module: locks, params)
 from .attribution import EQUAL, PRIORITY, WINNER, Attribution, winner_first
 from .base import Param, Policy
 from .batch import weighted_block

@@ -13,21 +13,24 @@ from .batch import BLOCK_TICKS, fuse_slots
 from .compare import OPEN_LOOP_NOTE, compare, outputs_frame, series
 from .engine import Engine, replay_effector, replay_log, replay_prepared, uses_batch
 from .generic import Tick, generic_ticks
-from .prepare import Prepared, VoteArrays, prepare, slot_table
+from .prepare import EffectorEnv, Prepared, Ticks, VoteArrays, effector_env, prepare, slot_table
 from .result import Replayed
 from .whatif import WhatIf, WhatIfError
 
 __all__ = [
     "BLOCK_TICKS",
     "OPEN_LOOP_NOTE",
+    "EffectorEnv",
     "Engine",
     "Prepared",
     "Replayed",
     "Tick",
+    "Ticks",
     "VoteArrays",
     "WhatIf",
     "WhatIfError",
     "compare",
+    "effector_env",
     "fuse_slots",
     "generic_ticks",
     "outputs_frame",

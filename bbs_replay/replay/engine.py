@@ -22,7 +22,16 @@ from ..policies import Policy, get_policy
 from ..runlog import EffectorSpec, RunLog
 from .batch import fuse_slots
 from .generic import replay_generic
-from .prepare import Prepared, VoteArrays, group_rows, prepare, rows_of, slot_table
+from .prepare import (
+    EffectorEnv,
+    Prepared,
+    Ticks,
+    VoteArrays,
+    group_rows,
+    prepare,
+    rows_of,
+    slot_table,
+)
 from .result import Replayed
 from .whatif import WhatIf
 
@@ -48,12 +57,14 @@ def replay_effector(
     supersede: bool,
     engine: Engine = "auto",
     groups: Mapping[int, np.ndarray] | None = None,
+    env: EffectorEnv | None = None,
 ) -> Replayed:
     """Re-fuse one effector's ``votes`` (sorted by ``(arrival_ns, seq)``) at ``ticks``.
 
     ``groups`` (behavior code to row indices into ``votes``, rows in order) lets the caller
     pass votes of several effectors and select this one's, or some behaviors' only, without
-    copying."""
+    copying. ``env`` is what the policy may read besides the votes (the generic engine
+    passes it on; batch forms read votes only)."""
     if isinstance(votes, pl.DataFrame):
         votes = VoteArrays.from_frame(votes, spec.name)
     if uses_batch(policy, supersede, engine):
@@ -64,7 +75,7 @@ def replay_effector(
     if groups is not None:
         votes = rows_of(votes, groups, spec.name)
     return replay_generic(votes, ticks, spec, policy, p_max=p_max,
-                          supersede=policy.uses_supersede(supersede))  # fmt: skip
+                          supersede=policy.uses_supersede(supersede), env=env)  # fmt: skip
 
 
 def replay_prepared(
@@ -80,7 +91,7 @@ def replay_prepared(
     groups = prep.groups[effector] if behaviors is None else prep.only(effector, behaviors)
     return replay_effector(prep.arrays, prep.ticks[effector], prep.specs[effector], policy,
                            p_max=prep.p_max, supersede=prep.supersede, engine=engine,
-                           groups=groups)  # fmt: skip
+                           groups=groups, env=prep.env.get(effector))  # fmt: skip
 
 
 def replay_log(
@@ -91,10 +102,12 @@ def replay_log(
     engine: Engine = "auto",
     effectors: Sequence[str] | None = None,
     prepared: Prepared | None = None,
+    ticks: Ticks = "logged",
 ) -> dict[str, Replayed]:
-    """Re-fuse every effector of ``log`` at its logged tick times under ``policy`` (a name
-    the caller gives, or a :class:`Policy`), after ``what_if`` changes to the votes (or from
-    an already ``prepared`` log, to replay several policies without regrouping)."""
+    """Re-fuse every effector of ``log`` at its logged tick times (or at ``ticks``:
+    ``"arrivals"``, a period in ns) under ``policy`` (a name the caller gives, or a
+    :class:`Policy`), after ``what_if`` changes to the votes (or from an already
+    ``prepared`` log, to replay several policies without regrouping)."""
     pol = get_policy(policy) if isinstance(policy, str) else policy
-    prep = prepared if prepared is not None else prepare(log, what_if, effectors)
+    prep = prepared if prepared is not None else prepare(log, what_if, effectors, ticks=ticks)
     return {e: replay_prepared(prep, e, pol, engine=engine) for e in prep.specs}

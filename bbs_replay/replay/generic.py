@@ -12,10 +12,10 @@ import numpy as np
 from ..errors import PolicyError
 from ..fusion import FuseContext, Fusion, LiveSet, finish
 from ..policies import Policy
-from ..records import Mode
+from ..records import Mode, Reading
 from ..runlog import EffectorSpec
 from ..vote import Vote
-from .prepare import VoteArrays
+from .prepare import EffectorEnv, VoteArrays
 from .result import Replayed
 
 
@@ -43,12 +43,23 @@ def generic_ticks(
     *,
     p_max: float,
     supersede: bool,
+    env: EffectorEnv | None = None,
 ) -> Iterator[Tick]:
     """Walk ``ticks`` as the live effector does: feed a :class:`LiveSet` the votes that have
     arrived (``votes`` in ``(arrival_ns, seq)`` order), call the policy, apply the idle rule
-    and the clamp. A policy error makes that tick idle and is reported in ``Tick.error``."""
+    and the clamp. A policy error makes that tick idle and is reported in ``Tick.error``.
+
+    ``env`` fills the context's extra fields: for an event-driven effector the ``trigger``
+    (the latest vote arriving at exactly the tick's time, else ``None``), the latest
+    ``readings`` of the effector's sensors, the log's ``params`` for this policy, ``ranks``.
+    """
     live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
-    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi)
+    env = env or EffectorEnv()
+    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi,
+                      params=env.params.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
+    streams = {name: list(rs) for name, rs in env.readings.items()}
+    latest: dict[str, Reading | None] = dict.fromkeys(streams)
+    pos = dict.fromkeys(streams, 0)
     last: float | None = None
     k, nv = 0, len(votes)
     for i, t in enumerate(ticks.tolist()):
@@ -57,6 +68,16 @@ def generic_ticks(
             k += 1
         live = live_set.live(t)
         ctx.t_ns = t
+        if env.event_driven:
+            ctx.trigger = votes[k - 1] if k and votes[k - 1].arrival_ns == t else None
+        for name, rs in streams.items():
+            j = pos[name]
+            while j < len(rs) and rs[j].t_ns <= t:
+                j += 1
+            pos[name] = j
+            latest[name] = rs[j - 1] if j else None
+        if streams:
+            ctx.readings = dict(latest)
         error = None
         try:
             fusion = policy.run(live, ctx)
@@ -76,6 +97,7 @@ def replay_generic(
     *,
     p_max: float,
     supersede: bool,
+    env: EffectorEnv | None = None,
 ) -> Replayed:
     n = len(ticks)
     value = np.empty(n, dtype=np.float64)
@@ -85,7 +107,7 @@ def replay_generic(
     winner: list[str | None] = [None] * n
     errors, first_error = 0, None
     for tk in generic_ticks(votes.to_votes(), ticks, spec, policy, p_max=p_max,
-                            supersede=supersede):  # fmt: skip
+                            supersede=supersede, env=env):  # fmt: skip
         i = tk.index
         value[i], mode[i], n_live[i], clamped[i], winner[i] = (
             tk.value, tk.mode, len(tk.live), tk.clamped, tk.winner

@@ -5,16 +5,62 @@ and behavior, with each effector's logged tick times. Every engine and analyzer 
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import polars as pl
 
 from ..errors import ConfigError
 from ..policies.batch import SlotTable
+from ..records import Reading
 from ..runlog import EffectorSpec, RunLog
 from ..vote import Vote
 from .whatif import WhatIf
+
+#: ``prepare(..., ticks=...)``: the logged tick times, each arrival instant, or a period (ns)
+Ticks = str | int
+
+
+@dataclass(frozen=True)
+class EffectorEnv:
+    """What a policy may read at a replayed tick besides the votes (the extra fields of
+    :class:`~bbs_replay.fusion.FuseContext`): whether the effector is event-driven (then the
+    tick's ``trigger`` is the latest vote arriving at exactly its time), the readings of the
+    sensors it reads (each in time order), the log's ``policy_params`` and the behaviors'
+    tie-break ranks."""
+
+    event_driven: bool = False
+    readings: Mapping[str, Sequence[Reading]] = field(default_factory=dict)
+    params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    ranks: Mapping[str, int] = field(default_factory=dict)
+
+
+def effector_env(log: RunLog, spec: EffectorSpec) -> EffectorEnv:
+    """The :class:`EffectorEnv` of one effector of ``log``."""
+    readings: dict[str, list[Reading]] = {}
+    for name in spec.sensors:
+        df = log.readings.get(name)
+        rows = [] if df is None else df.sort("t_ns", maintain_order=True).to_dicts()
+        readings[name] = [
+            Reading(name, int(r.pop("t_ns")), r) for r in rows
+        ]
+    return EffectorEnv(spec.event_driven, readings, log.config.policy_params,
+                       log.config.ranks())  # fmt: skip
+
+
+def tick_times(choice: Ticks, logged: np.ndarray, votes: VoteArrays, rows: np.ndarray,
+               start_ns: int, end_ns: int) -> np.ndarray:  # fmt: skip
+    """The ticks to replay one effector at: ``"logged"`` (its logged ticks), ``"arrivals"``
+    (each distinct arrival time of its votes) or a period in ns (from the log's start to its
+    end, inclusive)."""
+    if choice == "logged":
+        return logged
+    if choice == "arrivals":
+        return np.unique(votes.arrival_ns[rows]).astype(np.int64)
+    if isinstance(choice, int) and not isinstance(choice, bool) and choice > 0:
+        return np.arange(start_ns, end_ns + 1, choice, dtype=np.int64)
+    raise ConfigError(f"ticks must be 'logged', 'arrivals' or a period > 0 ns, got {choice!r}")
 
 
 @dataclass
@@ -152,6 +198,9 @@ class Prepared:
     specs: dict[str, EffectorSpec]
     p_max: float
     supersede: bool
+    env: dict[str, EffectorEnv] = field(default_factory=dict)
+    #: where the ticks came from: ``"logged"``, ``"arrivals"`` or a period in ns
+    tick_source: Ticks = "logged"
 
     def slot_table(self, effector: str) -> SlotTable:
         return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector)
@@ -173,9 +222,14 @@ class Prepared:
 
 
 def prepare(
-    log: RunLog, what_if: WhatIf | None = None, effectors: Sequence[str] | None = None
+    log: RunLog,
+    what_if: WhatIf | None = None,
+    effectors: Sequence[str] | None = None,
+    *,
+    ticks: Ticks = "logged",
 ) -> Prepared:
-    """Apply ``what_if`` to ``log`` and group its votes.
+    """Apply ``what_if`` to ``log`` and group its votes, with each effector's ticks
+    (:func:`tick_times`: the logged ones by default).
     Refuses a what-if naming a behavior the log lacks, or an unknown effector."""
     cfg = log.config
     what_if = what_if or WhatIf()
@@ -196,18 +250,23 @@ def prepare(
     nbeh = len(arrays.names)
     # one stable sort by (effector, behavior) gives every effector's behavior groups
     pair_rows = group_rows(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
-    groups, ticks = {}, {}
+    groups, tick_map = {}, {}
+    start, end = log.start_ns, log.end_ns
     for e in names:
         code = out_names.index(e) if e in out_names else -1
-        ticks[e] = out_t[out_rows[code]] if code in out_rows else out_t[:0]  # no tick: empty
+        logged = out_t[out_rows[code]] if code in out_rows else out_t[:0]  # no tick: empty
         base = eff_names.index(e) * nbeh if e in eff_names else -nbeh
         groups[e] = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
+        rows = np.concatenate([np.zeros(0, np.int64), *groups[e].values()])
+        tick_map[e] = tick_times(ticks, logged, arrays, rows, start, end)
     return Prepared(
         arrays,
         groups,
-        ticks,
+        tick_map,
         {e: specs[e] for e in names},
         what_if.p_max if what_if.p_max is not None else cfg.p_max,
         what_if.supersede if what_if.supersede is not None else cfg.supersede,
+        {e: effector_env(log, specs[e]) for e in names},
+        ticks,
     )
 
