@@ -62,7 +62,9 @@ def _register() -> None:
     from . import (  # noqa: F401
         cmd_cat,
         cmd_demo,
+        cmd_export,
         cmd_filter,
+        cmd_import,
         cmd_info,
         cmd_merge,
         cmd_policies,
