@@ -53,7 +53,7 @@ def tick_times(choice: Ticks, logged: np.ndarray, votes: VoteArrays, rows: np.nd
                start_ns: int, end_ns: int) -> np.ndarray:  # fmt: skip
     """The ticks to replay one effector at: ``"logged"`` (its logged ticks), ``"arrivals"``
     (each distinct arrival time of its votes) or a period in ns (from the log's start to its
-    end, inclusive)."""
+    end, inclusive: the later of the last vote or output and ``start_ns + duration_ns``)."""
     if choice == "logged":
         return logged
     if choice == "arrivals":
@@ -251,7 +251,8 @@ def prepare(
     # one stable sort by (effector, behavior) gives every effector's behavior groups
     pair_rows = group_rows(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
     groups, tick_map = {}, {}
-    start, end = log.start_ns, log.end_ns
+    start = log.start_ns
+    end = max(log.end_ns, cfg.start_ns + cfg.duration_ns)  # the run's end (readings too)
     for e in names:
         code = out_names.index(e) if e in out_names else -1
         logged = out_t[out_rows[code]] if code in out_rows else out_t[:0]  # no tick: empty
