@@ -261,3 +261,25 @@ def test_every_import_json_key_is_documented(tmp_path: Path) -> None:
     assert code == 0, err
     missing = [k for k in json.loads(out) if f"`{k}`" not in section]
     assert not missing
+
+
+def test_the_readme_ros2_tour_runs_as_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import re
+    import shlex
+    import shutil
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    part = readme.split("ROS 2 bags (`docs/ros2.md`)", 1)[1]
+    block = re.search(r"```sh\n(.*?)```", part, flags=re.S)
+    assert block is not None
+    lines = [ln.split("#", 1)[0].strip() for ln in block.group(1).splitlines()]
+    commands = [shlex.split(ln)[1:] for ln in lines if ln.startswith("bbs ")]
+    assert [c[0] for c in commands] == ["import", "replay", "export"]
+    shutil.copytree(ROS2, tmp_path / "fixtures" / "ros2")
+    monkeypatch.chdir(tmp_path)
+    for args in commands:
+        code, out, err = run(*args)
+        assert code == 0, (args, out, err)
+    assert (tmp_path / "weighted_bag" / "metadata.yaml").exists()

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from bbs_replay._version import __version__
+from bbs_replay import __version__
 from bbs_replay.policies.twist_mux import mux_lifetime_ns
 from bbs_replay.records import EffectorOutput, Event, Mode, Reading
 from bbs_replay.sinks import RunInfo, RunSummary
