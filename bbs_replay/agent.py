@@ -46,8 +46,8 @@ class Agent:
     """Sensors, behaviors and effectors, fused by one policy.
 
     ``policy`` is a registry name (see ``bbs policies``) or ``module:function``; ``supersede``
-    gives one vote slot per behavior and effector (design §2). ``policy_params`` maps a
-    policy name to the parameters that policy reads from ``FuseContext.params`` (recorded in
+    gives one vote slot per behavior and effector (design §2). ``policy_config`` maps a
+    policy name to the parameters that policy reads from ``FuseContext.config`` (recorded in
     the agent JSON, so a replay under that policy reads the same ones).
     """
 
@@ -57,7 +57,7 @@ class Agent:
         p_max: float = 100.0,
         policy: str = "weighted",
         supersede: bool = True,
-        policy_params: Mapping[str, Mapping[str, Any]] | None = None,
+        policy_config: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
         if not (isinstance(p_max, int | float) and 0 < p_max < float("inf")):
             raise ConfigError(f"p_max must be a finite number > 0, got {p_max!r}")
@@ -66,7 +66,7 @@ class Agent:
         # a policy with parameters is recorded by its canonical name (decay:tau=0.1s)
         self.policy_name = self.policy.name if self.policy.settings else policy
         self.supersede = supersede
-        self.policy_params = {k: dict(v) for k, v in (policy_params or {}).items()}
+        self.policy_config = {k: dict(v) for k, v in (policy_config or {}).items()}
         self.sensors: dict[str, Sensor] = {}
         self.behaviors: dict[str, Behavior] = {}
         self.effectors: dict[str, Effector] = {}
@@ -91,8 +91,8 @@ class Agent:
         """The ``agent`` JSON of the run metadata: every component with its schedule."""
         comps = [*self.sensors.values(), *self.behaviors.values(), *self.effectors.values()]
         out: dict[str, Any] = {"p_max": self.p_max, "components": [c.describe() for c in comps]}
-        if self.policy_params:
-            out["policy_params"] = self.policy_params
+        if self.policy_config:
+            out["policy_config"] = self.policy_config
         return out
 
     def enable(self, name: str) -> None:
@@ -218,10 +218,10 @@ class RunState:
             )
             for e in self.effectors
         }
-        params = agent.policy_params.get(policy.name, {})
+        config = agent.policy_config.get(policy.name, {})
         ranks = {b.name: b.rank for b in self.behaviors if b.rank is not None}
         self.ctx = {
-            e.name: FuseContext(0, agent.p_max, e.name, e.lo, e.hi, params=params, ranks=ranks)
+            e.name: FuseContext(0, agent.p_max, e.name, e.lo, e.hi, config=config, ranks=ranks)
             for e in self.effectors
         }
         self.effector_index = {e.name: i for i, e in enumerate(self.effectors)}

@@ -51,8 +51,9 @@ class FuseContext:
       periodic tick, or at a replayed tick with no arrival at exactly its time.
     - ``readings``: the latest reading, at or before ``t_ns``, of each sensor the effector
       reads (its ``sensors``), ``None`` before the first one: e.g. lock topics.
-    - ``params``: the policy's parameters as the log's agent carries them
-      (``policy_params[<policy name>]``).
+    - ``config``: the policy's configuration as the log's agent carries it
+      (``policy_config[<policy name>]``: e.g. twist_mux's inputs and locks; not the
+      command-line parameters of ``NAME:KEY=VALUE``, which the policy object holds).
     - ``ranks``: the behaviors' declared tie-break ranks (lower first), for policies that
       break priority ties by configuration order.
     """
@@ -65,7 +66,7 @@ class FuseContext:
     state: dict[str, Any] = field(default_factory=dict)
     trigger: Vote | None = None
     readings: Mapping[str, Reading | None] = field(default_factory=dict)
-    params: Mapping[str, Any] = field(default_factory=dict)
+    config: Mapping[str, Any] = field(default_factory=dict)
     ranks: Mapping[str, int] = field(default_factory=dict)
 
 

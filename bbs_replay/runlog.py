@@ -315,10 +315,10 @@ class RunConfig:
         return list(self.effectors)
 
     @property
-    def policy_params(self) -> dict[str, dict[str, Any]]:
-        """The agent's ``policy_params``: per policy name, the parameters it reads from
-        ``FuseContext.params`` (empty for a log that declares none)."""
-        raw = self.agent.get("policy_params", {})
+    def policy_config(self) -> dict[str, dict[str, Any]]:
+        """The agent's ``policy_config``: per policy name, the parameters it reads from
+        ``FuseContext.config`` (empty for a log that declares none)."""
+        raw = self.agent.get("policy_config", {})
         if not isinstance(raw, Mapping):
             return {}
         return {str(k): dict(v) for k, v in raw.items() if isinstance(v, Mapping)}

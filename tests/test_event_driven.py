@@ -51,7 +51,7 @@ def agent(policy: str = "twist_mux") -> Agent:
             "locks": [{"sensor": "stop", "priority": 50, "timeout_ns": 0}],
         }
     }  # fmt: skip
-    a = Agent(p_max=255.0, policy=policy, policy_params=params)
+    a = Agent(p_max=255.0, policy=policy, policy_config=params)
     a.add(
         Stop("stop", millis(100)),
         Pulse("slow", millis(170), 1.0, 10.0, rank=0),
@@ -74,7 +74,7 @@ def test_an_event_driven_effector_ticks_only_on_arrivals_and_not_when_idle() -> 
     assert sink.run is not None
     eff = next(c for c in sink.run.agent["components"] if c["name"] == "cmd")
     assert eff["trigger"] == "arrival" and eff["period_ns"] == 0 and eff["sensors"] == ["stop"]
-    assert sink.run.agent["policy_params"]["twist_mux"]["locks"][0]["sensor"] == "stop"
+    assert sink.run.agent["policy_config"]["twist_mux"]["locks"][0]["sensor"] == "stop"
 
 
 @pytest.mark.parametrize("policy", ["twist_mux", "weighted", "priority_wta"])
@@ -100,7 +100,7 @@ def test_the_policy_sees_the_trigger_readings_params_and_ranks() -> None:
     def spy(live: Sequence[Vote], ctx: FuseContext) -> float | None:
         seen.append(
             FuseContext(ctx.t_ns, ctx.p_max, ctx.effector, trigger=ctx.trigger,
-                        readings=dict(ctx.readings), params=ctx.params, ranks=ctx.ranks)
+                        readings=dict(ctx.readings), config=ctx.config, ranks=ctx.ranks)
         )  # fmt: skip
         return live[-1].value if live else None
 
@@ -108,11 +108,11 @@ def test_the_policy_sees_the_trigger_readings_params_and_ranks() -> None:
 
     a = agent()
     a.policy = Policy("spy_ctx", spy, "test spy")  # not registered: the test leaves no trace
-    a.policy_params["spy_ctx"] = {"k": 1}
+    a.policy_config["spy_ctx"] = {"k": 1}
     a.run(seconds(1), seed=0)
     assert seen and all(c.trigger is not None and c.trigger.arrival_ns == c.t_ns for c in seen)
     assert all(set(c.readings) == {"stop"} for c in seen)
-    assert seen[0].params == {"k": 1} and seen[0].ranks == {"slow": 0, "fast": 1}
+    assert seen[0].config == {"k": 1} and seen[0].ranks == {"slow": 0, "fast": 1}
 
 
 def test_an_event_driven_effector_has_no_period_phase_or_jitter() -> None:

@@ -21,13 +21,13 @@ Modelled on ``ros-teleop/twist_mux`` (``topic_handle.hpp``, ``twist_mux.cpp``, R
   the winner is decided after all of them.) At a periodic tick the answer is the winner's
   latest message: what the mux would forward at that instant.
 
-Parameters (``FuseContext.params``, the log's ``policy_params["twist_mux"]``, written by
+Configuration (``FuseContext.config``, the log's ``policy_config["twist_mux"]``, written by
 ``bbs import``): ``inputs``, in the mux's configuration order, each ``behavior``,
 ``priority`` (0-255), ``timeout_ns``; ``locks``, each ``sensor`` (the sensor whose readings
 hold the lock's messages, field ``data``), ``priority``, ``timeout_ns``. The votes carry the
 priorities and, as lifetimes, the timeouts (``bbs import`` sets each lifetime to the first
 nanosecond at which twist_mux's own test says expired), so what-if changes to priorities or
-lifetimes apply. Without parameters the policy is a winner-takes-all over the live votes
+lifetimes apply. Without a configuration the policy is a winner-takes-all over the live votes
 with twist_mux's tie and zero-priority rules (ties by ``ranks``, then by name).
 """
 
@@ -90,9 +90,9 @@ def mux_winner(live: Sequence[Vote], ctx: FuseContext) -> tuple[str | None, Vote
     """``hasPriority``'s choice at ``ctx.t_ns``: the input that has priority (or ``None``)
     and its latest live vote (``None`` for an input that has priority without a message,
     e.g. a never-expiring one that never published)."""
-    params = ctx.params
-    inputs: Sequence[Mapping[str, Any]] = params.get("inputs", ())
-    lock_p = lock_priority(ctx, params.get("locks", ()))
+    config = ctx.config
+    inputs: Sequence[Mapping[str, Any]] = config.get("inputs", ())
+    lock_p = lock_priority(ctx, config.get("locks", ()))
     latest: dict[str, Vote] = {}
     for v in live:
         held = latest.get(v.behavior)

@@ -51,12 +51,12 @@ def generic_ticks(
 
     ``env`` fills the context's extra fields: for an event-driven effector the ``trigger``
     (the latest vote arriving at exactly the tick's time, else ``None``), the latest
-    ``readings`` of the effector's sensors, the log's ``params`` for this policy, ``ranks``.
+    ``readings`` of the effector's sensors, the log's ``config`` for this policy, ``ranks``.
     """
     live_set = LiveSet(supersede=supersede, consume_once=policy.live_rule == "consume_once")
     env = env or EffectorEnv()
     ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi,
-                      params=env.params.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
+                      config=env.config.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
     streams = {name: list(rs) for name, rs in env.readings.items()}
     latest: dict[str, Reading | None] = dict.fromkeys(streams)
     pos = dict.fromkeys(streams, 0)

@@ -27,12 +27,12 @@ class EffectorEnv:
     """What a policy may read at a replayed tick besides the votes (the extra fields of
     :class:`~bbs_replay.fusion.FuseContext`): whether the effector is event-driven (then the
     tick's ``trigger`` is the latest vote arriving at exactly its time), the readings of the
-    sensors it reads (each in time order), the log's ``policy_params`` and the behaviors'
+    sensors it reads (each in time order), the log's ``policy_config`` and the behaviors'
     tie-break ranks."""
 
     event_driven: bool = False
     readings: Mapping[str, Sequence[Reading]] = field(default_factory=dict)
-    params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    config: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     ranks: Mapping[str, int] = field(default_factory=dict)
 
 
@@ -45,7 +45,7 @@ def effector_env(log: RunLog, spec: EffectorSpec) -> EffectorEnv:
         readings[name] = [
             Reading(name, int(r.pop("t_ns")), r) for r in rows
         ]
-    return EffectorEnv(spec.event_driven, readings, log.config.policy_params,
+    return EffectorEnv(spec.event_driven, readings, log.config.policy_config,
                        log.config.ranks())  # fmt: skip
 
 

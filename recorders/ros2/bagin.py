@@ -17,7 +17,7 @@ The mapping:
   counted and named as skipped.
 
 Names are made legal (``[a-z][a-z0-9_]*``); the agent JSON's ``ros2`` object holds the
-mapping, ``policy_params.twist_mux`` the mux configuration.
+mapping, ``policy_config.twist_mux`` the mux configuration.
 """
 
 from __future__ import annotations
@@ -453,5 +453,5 @@ def _agent(
                    "matched": rep.matched, "match_window_ns": match_window_ns},
         "skipped": dict(rep.skipped),
     }  # fmt: skip
-    return {"p_max": P_MAX, "components": comps, "policy_params": {"twist_mux": params},
+    return {"p_max": P_MAX, "components": comps, "policy_config": {"twist_mux": params},
             "ros2": ros2}  # fmt: skip
