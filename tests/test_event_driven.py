@@ -120,3 +120,10 @@ def test_an_event_driven_effector_has_no_period_phase_or_jitter() -> None:
         Effector("cmd", None, phase_ns=5)
     with pytest.raises(ConfigError, match="unknown sensor"):
         Agent().add(Effector("cmd", None, sensors=["nope"])).run(seconds(1))
+
+
+def test_a_real_time_run_refuses_an_event_driven_effector() -> None:
+    from bbs_replay.realtime import RealTimeRunner
+
+    with pytest.raises(ConfigError, match="event-driven"):
+        RealTimeRunner(agent())
