@@ -27,6 +27,7 @@ from recorders.reader import load
 from recorders.recorder import McapRecorder
 
 DOCS = Path(__file__).parents[1] / "docs"
+ROS2 = Path(__file__).parents[1] / "fixtures" / "ros2"
 
 
 def run(*args: str) -> Any:
@@ -353,6 +354,10 @@ FORMAT_ARGS: dict[str, list[str]] = {
     "resim": ["{log}"],
     "sweep": ["-o", "{tmp}/sweep", "--seeds", "0", "--duration", "2s", "--workers", "0",
               "--no-influence"],
+    "import": [
+        str(ROS2 / "twist_mux_bag"), "--twist-mux", str(ROS2 / "twist_mux.yaml"),
+        "-o", "{tmp}/imported.mcap", "--force",
+    ],
 }
 #: where a command writes a parquet table (resim's -o is the re-simulated log)
 TABLE_FLAG = {"resim": "--table"}

@@ -112,8 +112,10 @@ def test_bbs_replay_report_view_and_info_work_on_an_imported_log(
     code, out, err = run("info", str(imported))
     assert code == 0 and "on arrival" in out
     info = json.loads(run("info", str(imported), "--format", "json")[1])
-    trig = {c["name"]: c["trigger"] for c in info["components"]}
-    assert trig["linear_x"] == "arrival" and trig["navigation"] is None
+    comps = {c["name"]: c for c in info["components"]}
+    assert comps["linear_x"]["trigger"] == "arrival" and comps["linear_x"]["rate_hz"] is None
+    assert comps["linear_x"]["sensors"] == ["lock_pause", "lock_watchdog"]
+    assert comps["navigation"]["rank"] == 3 and "trigger" not in comps["navigation"]
 
 
 def test_a_bag_without_the_output_topic_imports_and_replays_at_ticks_given(
