@@ -9,48 +9,55 @@ from typing import Any
 WIDTH = 100
 
 
-def _pct(x: Any) -> str:
+def pct(x: Any) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
 
 
-def _num(x: Any, fmt: str = ".3g") -> str:
+def num(x: Any, fmt: str = ".3g") -> str:
     if x is None:
         return "-"
     s = format(x, fmt)
     return s[1:] if s.startswith("-") and float(s) == 0.0 else s  # no "-0.0000"
 
 
-_INFLUENCE_COLS: list[tuple[str, str, Callable[[Any], str]]] = [
+INFLUENCE_COLS: list[tuple[str, str, Callable[[Any], str]]] = [
     ("behavior", "behavior", str),
-    ("presence", "present", _pct),
-    ("weight_share", "weight", _pct),
-    ("override_share", "override", _pct),
-    ("suppressed_share", "suppr.", _pct),
-    ("loo_mean_abs", "LOO|d|", lambda x: _num(x, ".4f")),
-    ("shapley_mean", "phi", lambda x: _num(x, ".4f")),
-    ("shapley_mean_abs", "|phi|", lambda x: _num(x, ".4f")),
-    ("vote_rate_hz", "votes/s", lambda x: _num(x, ".2f")),
-    ("mean_lifetime_s", "life s", lambda x: _num(x, ".2f")),
-    ("mean_priority", "prio", lambda x: _num(x, ".3g")),
+    ("presence", "present", pct),
+    ("weight_share", "weight", pct),
+    ("override_share", "override", pct),
+    ("suppressed_share", "suppr.", pct),
+    ("loo_mean_abs", "LOO|d|", lambda x: num(x, ".4f")),
+    ("shapley_mean", "phi", lambda x: num(x, ".4f")),
+    ("shapley_mean_abs", "|phi|", lambda x: num(x, ".4f")),
+    ("vote_rate_hz", "votes/s", lambda x: num(x, ".2f")),
+    ("mean_lifetime_s", "life s", lambda x: num(x, ".2f")),
+    ("mean_priority", "prio", lambda x: num(x, ".3g")),
 ]
-_EFFECTOR_COLS: list[tuple[str, str, Callable[[Any], str]]] = [
+EFFECTOR_COLS: list[tuple[str, str, Callable[[Any], str]]] = [
     ("effector", "effector", str),
     ("policy", "policy", str),
-    ("conflict_frac", "conflict", _pct),
-    ("disagreement_std", "disagr.std", lambda x: _num(x, ".4f")),
-    ("disagreement_range", "range", lambda x: _num(x, ".4f")),
-    ("total_variation", "tot.var.", lambda x: _num(x, ".4g")),
+    ("conflict_frac", "conflict", pct),
+    ("disagreement_std", "disagr.std", lambda x: num(x, ".4f")),
+    ("disagreement_range", "range", lambda x: num(x, ".4f")),
+    ("total_variation", "tot.var.", lambda x: num(x, ".4g")),
     ("mode_switches", "mode sw", str),
     ("winner_switches", "lead sw", str),
 ]
-_MODE_COLS: list[tuple[str, str, Callable[[Any], str]]] = [
+#: what the influence columns mean, in one paragraph (printed under the tables)
+LEGEND = (
+    "presence: ticks with a live vote; weight: mean share of the output the policy "
+    "attributes to it; override: ticks holding the p_max override; suppr.: its zero-priority "
+    "vote given no share; LOO|d|: mean |output - output without it|; phi: Shapley value, "
+    "credit for bringing the output to what it was (docs/analyzers.md)."
+)
+MODE_COLS: list[tuple[str, str, Callable[[Any], str]]] = [
     ("effector", "effector", str),
     ("policy", "policy", str),
-    ("fused", "fused", _pct),
-    ("override", "override", _pct),
-    ("fallback", "fallback", _pct),
-    ("idle_frac", "idle", _pct),
-    ("clamped_frac", "clamped", _pct),
+    ("fused", "fused", pct),
+    ("override", "override", pct),
+    ("fallback", "fallback", pct),
+    ("idle_frac", "idle", pct),
+    ("clamped_frac", "clamped", pct),
 ]
 
 
@@ -104,28 +111,23 @@ def render(rep: Mapping[str, Any], *, markdown: bool = False) -> str:
             tag = "live" if pol == rep["live_policy"] else "re-fused"
             ticks = rows[0]["ticks"] if rows else 0
             out += ["", f"{h2}{eff} under {pol} ({tag}), {ticks} ticks", ""]
-            out.append(_cols_table(rows, _INFLUENCE_COLS, markdown) if rows else "no votes")
+            out.append(_cols_table(rows, INFLUENCE_COLS, markdown) if rows else "no votes")
             extra = [f"{r['behavior']}: {r['refused_votes']} refused, {r['faults']} faults"
                      for r in rows if r["refused_votes"] or r["faults"]]  # fmt: skip
             if extra:
                 out += ["", "refused votes and faults: " + "; ".join(extra)]
     out += ["", f"{h2}Effectors: disagreement and chatter", ""]
-    out += [_cols_table(rep["effectors"], _EFFECTOR_COLS, markdown), ""]
+    out += [_cols_table(rep["effectors"], EFFECTOR_COLS, markdown), ""]
     out += [f"{h2}Effectors: time in each mode", ""]
     modes = [{**e, **{k.lower(): v for k, v in e["modes"].items()}} for e in rep["effectors"]]
-    out += [_cols_table(modes, _MODE_COLS, markdown), ""]
+    out += [_cols_table(modes, MODE_COLS, markdown), ""]
     out += _mission(rep, h2, markdown)
     out += _legs(rep, h2, markdown)
     out += _seed(rep, h2, markdown)
     if rep.get("notes"):
         out += ["", *("note: " + n for n in rep["notes"])]
     out.append("")
-    out.append(
-        "presence: ticks with a live vote; weight: mean share of the output the policy "
-        "attributes to it; override: ticks holding the p_max override; suppr.: its zero-priority "
-        "vote given no share; LOO|d|: mean |output - output without it|; phi: Shapley value, "
-        "credit for bringing the output to what it was (docs/analyzers.md)."
-    )
+    out.append(LEGEND)
     return _wrap("\n".join(out)) + "\n"
 
 
@@ -134,11 +136,11 @@ def _mission(rep: Mapping[str, Any], h2: str, markdown: bool) -> list[str]:
     out = [f"{h2}Mission", ""]
     if not m:
         return [*out, "the log holds no mission metrics", ""]
-    items = [f"{k} {_fmt_val(v)}" for k, v in m.items()]
+    items = [f"{k} {fmt_value(v)}" for k, v in m.items()]
     return [*out, "; ".join(items), ""]
 
 
-def _fmt_val(v: Any) -> str:
+def fmt_value(v: Any) -> str:
     if isinstance(v, bool) or v is None:
         return str(v).lower() if isinstance(v, bool) else "-"
     if isinstance(v, float):
@@ -156,7 +158,7 @@ def _legs(rep: Mapping[str, Any], h2: str, markdown: bool) -> list[str]:
     for r in legs:
         d = by_leg.setdefault(r["leg"], {"label": r["label"], "start": r["start_s"],
                                          "end": r["end_s"]})  # fmt: skip
-        d[r["effector"]] = f"{r['leader'] or '-'} {_pct(r['leader_share'])}"
+        d[r["effector"]] = f"{r['leader'] or '-'} {pct(r['leader_share'])}"
     rows = [[d["label"], f"{d['start']:.1f}", f"{d['end']:.1f}",
              *(d.get(e, "-") for e in effectors)] for d in by_leg.values()]  # fmt: skip
     header = ["leg", "from s", "to s", *effectors]
@@ -178,18 +180,18 @@ def _seed(rep: Mapping[str, Any], h2: str, markdown: bool) -> list[str]:
     for eff in dict.fromkeys(r["effector"] for r in sc["rows"]):
         rows = [r for r in sc["rows"] if r["effector"] == eff]
         rate = rows[0]["effector_rate_hz"] if rows else None
-        out.append(f"{eff} (effector {_num(rate, '.3g')} Hz):" if not markdown else
-                   f"**{eff}** (effector {_num(rate, '.3g')} Hz)")  # fmt: skip
+        out.append(f"{eff} (effector {num(rate, '.3g')} Hz):" if not markdown else
+                   f"**{eff}** (effector {num(rate, '.3g')} Hz)")  # fmt: skip
         out.append("")
         table = []
         for b in dict.fromkeys(r["behavior"] for r in rows):
             per = {r["policy"]: r for r in rows if r["behavior"] == b}
             base = per["weighted"]
-            cells = [b, _num(base["rate_hz"], ".3g"), _num(base["vote_rate_hz"], ".2f")]
+            cells = [b, num(base["rate_hz"], ".3g"), num(base["vote_rate_hz"], ".2f")]
             for p in pols:
                 r = per[p]
-                cells.append(f"{_pct(r['presence'])} {_pct(r['weight_share'])} "
-                             f"{_num(r['votes_per_tick'], '.2f')}")  # fmt: skip
+                cells.append(f"{pct(r['presence'])} {pct(r['weight_share'])} "
+                             f"{num(r['votes_per_tick'], '.2f')}")  # fmt: skip
             table.append(cells)
         header = ["behavior", "rate Hz", "votes/s", *(short[p] for p in pols)]
         out += [_table(table, header, markdown, [False, True, True, True, True, True]), ""]

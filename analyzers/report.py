@@ -3,11 +3,15 @@
 from analyzers.report import build_report
 rep = build_report(log, policies=["priority_wta"], start_ns=0, end_ns=60 * 10**9)
 rep["rows"], rep["effectors"], rep["mission"], rep["legs"], rep["seed_claim"]
+
+``analyze_report`` gives the same report together with the per-tick analyses it was computed
+from (what the HTML page plots: :mod:`analyzers.series`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from bbs_replay.errors import PolicyError
@@ -16,11 +20,22 @@ from bbs_replay.replay import prepare
 from bbs_replay.runlog import RunLog
 
 from . import effector_stats as es
-from .influence import NS, analyze_effector, resolve_window, rows_for
+from .influence import NS, EffectorInfluence, Window, analyze_effector, resolve_window, rows_for
 from .mission import leg_rows, legs, mission
 from .seed_claim import seed_claim
 from .shapley import MAX_SHAPLEY
 from .ticks import slot_table
+
+
+@dataclass
+class ReportData:
+    """A report and what it was computed from: ``report`` is :func:`build_report`'s dict;
+    ``results[(effector, policy)]`` the per-tick analysis of each effector under each
+    reported policy (over the whole log), ``window`` the window the report averages over."""
+
+    report: dict[str, Any]
+    results: dict[tuple[str, str], EffectorInfluence]
+    window: Window
 
 
 def build_report(
@@ -41,6 +56,24 @@ def build_report(
     live policy is the log's name, resolved among the built-in and installed policies only
     unless ``trust_log_policy``. When it cannot be resolved and ``policies`` are given, the
     report goes on without it and says so."""
+    return analyze_report(
+        log, policies=policies, start_ns=start_ns, end_ns=end_ns, effectors=effectors,
+        shapley=shapley, with_seed_claim=with_seed_claim, trust_log_policy=trust_log_policy,
+    ).report  # fmt: skip
+
+
+def analyze_report(
+    log: RunLog,
+    *,
+    policies: Sequence[str] = (),
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    effectors: Sequence[str] | None = None,
+    shapley: bool = True,
+    with_seed_claim: bool = True,
+    trust_log_policy: bool = False,
+) -> ReportData:
+    """:func:`build_report`, keeping the per-tick analyses the report averages."""
     live = log.config.policy
     notes: list[str] = []
     resolved: dict[str, Policy] = {}
@@ -62,11 +95,13 @@ def build_report(
     rows: list[dict[str, Any]] = []
     eff_rows: list[dict[str, Any]] = []
     live_results = {}
+    results: dict[tuple[str, str], EffectorInfluence] = {}
     for eff in prep.specs:
         for p in pols:
             ei = analyze_effector(prep, eff, resolved[p], shapley=shapley)
             if ei.shapley_note:
                 notes.append(ei.shapley_note)
+            results[(eff, p)] = ei
             rows += rows_for(ei, log, window)
             eff_rows.append(es.effector_stats(ei, slot_table(prep, eff), window))
             if p == live:
@@ -74,7 +109,7 @@ def build_report(
     known = {(e, r.tw.policy): r.tw for e, r in live_results.items() if prep.supersede}
     leg_list, leg_note = legs(log, window)
     start0 = int(log.start_ns)
-    return {
+    report = {
         "log": getattr(log, "path", None),
         "live_policy": live,
         "policies": pols,
@@ -95,3 +130,4 @@ def build_report(
         "recovered": bool(getattr(log, "recovered", False)),
         "notes": notes,
     }
+    return ReportData(report, results, window)
