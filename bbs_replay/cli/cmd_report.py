@@ -25,7 +25,7 @@ from .params import trust_option, window_options
     "--effector", "effectors", multiple=True, metavar="E", help="Only these effectors (repeatable)."
 )
 @click.option("--no-shapley", is_flag=True, default=False, help="Skip the Shapley values.")
-@format_option(("text", "markdown", "json", "csv", "parquet"))
+@format_option(("text", "markdown", "json", "csv", "parquet", "html"))
 @output_option()
 @trust_option
 @click.option(
@@ -68,16 +68,19 @@ def report_cmd(
     votes, leave-one-out effect, exact Shapley values, vote rate; per effector: disagreement,
     chatter and fusion modes; the mission and its legs; and the seed's claim (vote rate
     against influence without lifetimes, without supersede, and with both). CSV and Parquet
-    hold the influence rows.
+    hold the influence rows; HTML is one self-contained page with the same numbers and
+    plots of the outputs and the influence over time (-o report.html).
     """
     from analyzers.render import render
-    from analyzers.report import build_report
+    from analyzers.report import analyze_report
     from recorders.reader import load
 
     if fmt == "parquet" and output is None:
         raise click.UsageError("--format parquet needs -o FILE (or -o - for standard output)")
     one = log_paths[0]
     if len(log_paths) > 1 or Path(one).is_dir() or set("*?[") & set(one):
+        if fmt == "html":
+            raise click.UsageError("--format html reports one log")
         from .report_many import report_many_cmd
 
         report_many_cmd(log_paths, policies, effectors, start, end, not no_shapley,
@@ -87,7 +90,7 @@ def report_cmd(
     log_path = Path(log_paths[0])
     log = load(log_path)
     t0 = int(log.start_ns)
-    rep = build_report(
+    data = analyze_report(
         log,
         policies=list(policies),
         start_ns=None if start is None else t0 + start,
@@ -96,11 +99,16 @@ def report_cmd(
         shapley=not no_shapley,
         trust_log_policy=trust_log_policy,
     )
+    rep = data.report
     rep["log"] = str(log_path)
     if log.recovered:
         click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
     if fmt == "json":
         dump_json(rep, output)
+    elif fmt == "html":
+        from analyzers.html import report_html
+
+        emit_text(report_html(data, log), output)
     elif fmt in ("text", "markdown"):
         emit_text(render(rep, markdown=fmt == "markdown"), output)
     else:

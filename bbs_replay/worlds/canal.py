@@ -63,6 +63,8 @@ BBS_MESSAGES: tuple[Message, ...] = (WORLD_STATE, MOVER)
 
 BOAT_FIELDS = ("x", "y", "heading", "speed", "yaw_rate")
 MISSION_KEYS = ("buoys_passed", "buoys_total", "collisions", "docked")
+#: the units of the boat's effectors (docs/simulation.md), for axis labels
+EFFECTOR_UNITS = {"speed": "m/s", "turn_rate": "rad/s"}
 BOAT_SCHEMA: dict[str, Any] = {
     "t_ns": pl.Int64,
     **dict.fromkeys(BOAT_FIELDS, pl.Float64),
