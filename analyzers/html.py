@@ -247,7 +247,8 @@ def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[st
                            color=colors.get(b, "#999"), alpha=0.3, lw=0,
                            label=f"override: {b}")  # fmt: skip
         live = series.decimate(series.logged_output(log, eff, win), MAX_POINTS)
-        ax.step(live.t_s, live.value, where="post", color=_LIVE_COLOR, lw=1.5,
+        # the live line on top: a re-fused line shows where it differs
+        ax.step(live.t_s, live.value, where="post", color=_LIVE_COLOR, lw=1.4, zorder=3,
                 label=f"live: {rep['live_policy']}")  # fmt: skip
         for i, p in enumerate(x for x in policies if x != rep["live_policy"]):
             s = series.decimate(series.policy_output(data.results[(eff, p)].tw, win, start),
@@ -260,7 +261,8 @@ def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[st
                 if math.isfinite(bound):
                     ax.axhline(bound, color="#888", lw=0.8, ls=":")
         ax.set_ylabel(f"{eff} ({unit})")
-        ax.set_title(f"{eff}: output over time (dotted: the effector's range)", loc="left")
+        ax.set_title(f"{eff}: output over time (dotted: the effector's range)", loc="left",
+                     y=1.0)  # a fixed title position: no layout pass to place it
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
         for ax, p in zip(axes[1:], policies, strict=True):
             tw = data.results[(eff, p)].tw
@@ -276,7 +278,7 @@ def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[st
             ax.grid(False)
             tag = "live" if p == rep["live_policy"] else "re-fused"
             ax.set_title(f"share of the output under {p} ({tag}; attribution: "
-                         f"{tw.attribution or 'generic'})", loc="left")  # fmt: skip
+                         f"{tw.attribution or 'generic'})", loc="left", y=1.0)  # fmt: skip
             ax.set_ylabel("share")
             if ax is axes[1]:
                 ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), title="behavior",
@@ -306,17 +308,21 @@ def _seed_figure(sc: Mapping[str, Any], colors: Mapping[str, str], k: int) -> st
         axes = np.atleast_1d(fig.subplots(1, len(effs), sharey=True))
         for ax, eff in zip(axes, effs, strict=True):
             mine = [r for r in rows if r["effector"] == eff and r["vote_rate_hz"]]
+            stems: list[tuple[float, float, float, str]] = []
             for b in dict.fromkeys(r["behavior"] for r in mine):
-                pts = {r["policy"]: r for r in mine if r["behavior"] == b}
-                x = next(iter(pts.values()))["vote_rate_hz"]
-                ys = [pts[p]["weight_share"] for p in _SEED_MARKERS if p in pts]
-                ax.plot([x, x], [min(ys), max(ys)], color=colors.get(b, "#999"), lw=1.0)
-                for p, m in _SEED_MARKERS.items():
-                    if p in pts:
-                        ax.scatter([x], [pts[p]["weight_share"]], marker=m, s=30, zorder=3,
-                                   color=colors.get(b, "#999"), edgecolors="white", lw=0.5)
+                ys = [r["weight_share"] for r in mine if r["behavior"] == b]
+                x = next(r["vote_rate_hz"] for r in mine if r["behavior"] == b)
+                stems.append((x, min(ys), max(ys), colors.get(b, "#999")))
                 ax.annotate(b, (x, max(ys)), xytext=(4, 3), textcoords="offset points",
                             fontsize=8, color=colors.get(b, "#555"))  # fmt: skip
+            if stems:  # one collection per kind of mark: cheaper to draw than one per point
+                xs, lo, hi, cs = zip(*stems, strict=True)
+                ax.vlines(xs, lo, hi, colors=cs, lw=1.0)
+            for p, m in _SEED_MARKERS.items():
+                pts = [r for r in mine if r["policy"] == p]
+                ax.scatter([r["vote_rate_hz"] for r in pts], [r["weight_share"] for r in pts],
+                           marker=m, s=30, zorder=3, edgecolors="white", lw=0.5,
+                           color=[colors.get(r["behavior"], "#999") for r in pts])
             rate = next((r["effector_rate_hz"] for r in rows if r["effector"] == eff), None)
             if rate:
                 ax.axvline(rate, color="#888", lw=0.8, ls="--")
@@ -327,7 +333,7 @@ def _seed_figure(sc: Mapping[str, Any], colors: Mapping[str, str], k: int) -> st
             ax.set_xscale("log")
             _log_ticks(ax, [r["vote_rate_hz"] for r in mine] + ([rate] if rate else []))
             ax.set_xlabel("vote rate (votes/s, log scale)")
-            ax.set_title(eff, loc="left")
+            ax.set_title(eff, loc="left", y=1.0)
             _percent_axis(ax)
         axes[0].set_ylabel("weight share")
         from matplotlib.lines import Line2D
@@ -520,8 +526,11 @@ def _seed_section(rep: Mapping[str, Any], colors: Mapping[str, str], k: int) -> 
     rows, attrs = [], []
     prev = None
     for r in sc["rows"]:
-        rows.append(_cols_cells(r, _SEED_COLS, colors))
         key = (r["effector"], r["behavior"])
+        cells = _cols_cells(r, _SEED_COLS, colors)
+        if key == prev:  # one group of rows per behavior: name it once
+            cells[0], cells[1] = ("", None, None), ("", None, None)
+        rows.append(cells)
         sep = ' class="sep"' if prev is not None and key != prev else ""
         attrs.append(f'{sep} data-table="seed_claim.rows" data-effector="{_e(r["effector"])}" '
                      f'data-behavior="{_e(r["behavior"])}" data-policy="{_e(r["policy"])}"')
@@ -609,7 +618,7 @@ def _sweep_figure(runs: Sequence[Mapping[str, Any]], summary: Sequence[Mapping[s
 
         _fmt.set_major_formatter(PercentFormatter(1.0))
         ax.set_xlabel("success rate (95% Wilson interval)")
-        ax.set_title("success", loc="left")
+        ax.set_title("success", loc="left", y=1.0)
         for ax, key, xlabel in ((axes[1], "time_to_finish_s", "time to finish (s)"),
                                 (axes[2], "min_clearance_m", "min clearance (m)")):  # fmt: skip
             values: list[list[float]] = []
@@ -622,6 +631,7 @@ def _sweep_figure(runs: Sequence[Mapping[str, Any]], summary: Sequence[Mapping[s
             if have:
                 ax.boxplot([values[i] for i in have], positions=[y[i] for i in have],
                            orientation="horizontal", widths=0.55, showfliers=False,
+                           manage_ticks=False,
                            patch_artist=True, medianprops={"color": "#1d3557"},
                            boxprops={"facecolor": "#dbe6f1", "edgecolor": "#4e79a7"},
                            whiskerprops={"color": "#4e79a7"}, capprops={"color": "#4e79a7"})
@@ -636,8 +646,9 @@ def _sweep_figure(runs: Sequence[Mapping[str, Any]], summary: Sequence[Mapping[s
                                 (0.02, y[i]), xycoords=("axes fraction", "data"), va="center",
                                 fontsize=8, color="#888")  # fmt: skip
             ax.set_xlabel(xlabel)
-            ax.set_title(xlabel.split(" (")[0], loc="left")
+            ax.set_title(xlabel.split(" (")[0], loc="left", y=1.0)
         axes[0].set_ylim(-0.7, n - 0.3)
+        axes[0].set_yticks(y, labels)
         return _svg(fig, "sweep: success rates and distributions", "sweep")
 
 
