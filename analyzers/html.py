@@ -166,7 +166,9 @@ def _swatch(color: str) -> str:
 
 
 def _page(title: str, body: Sequence[str]) -> str:
-    return (
+    """The whole document, in ASCII (anything else as character references), so it reads
+    the same whatever encoding it is saved or served in."""
+    return _ascii(
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
         '<meta name="viewport" content="width=device-width,initial-scale=1">'
         f"<title>{_e(title)}</title><style>{_CSS}</style></head><body><main>"
@@ -174,6 +176,10 @@ def _page(title: str, body: Sequence[str]) -> str:
         + f"<footer>written by bbs-replay {_e(__version__)}; self-contained: opens offline."
         "</footer></main></body></html>\n"
     )
+
+
+def _ascii(text: str) -> str:
+    return text.encode("ascii", "xmlcharrefreplace").decode("ascii")
 
 
 # -- plots ------------------------------------------------------------------------------
@@ -590,12 +596,34 @@ def report_html(data: ReportData, log: RunLog, *, title: str | None = None) -> s
 # -- the sweep page -----------------------------------------------------------------------
 
 
-def _cell_label(r: Mapping[str, Any]) -> str:
-    return str(r["policy"]) + (f" [{r['setting']}]" if r.get("setting") else "")
+def _short_settings(summary: Sequence[Mapping[str, Any]]) -> dict[str, str]:
+    """Each setting label with every key by its last part (``priority_high=40``), or its
+    last two parts where another key ends the same."""
+    labels = [str(r.get("setting") or "") for r in summary]
+    keys = list(dict.fromkeys(kv.split("=", 1)[0] for lb in labels if lb
+                              for kv in lb.split("; ")))  # fmt: skip
+
+    def short(key: str) -> str:
+        last = key.rsplit(".", 1)[-1]
+        if sum(1 for k in keys if k.rsplit(".", 1)[-1] == last) == 1:
+            return last
+        return ".".join(key.split(".")[-2:])
+
+    def one(label: str) -> str:
+        parts = [kv.split("=", 1) for kv in label.split("; ")] if label else []
+        return "; ".join(f"{short(k)}={v}" for k, v in parts)
+
+    return {lb: one(lb) for lb in labels}
+
+
+def _cell_label(r: Mapping[str, Any], short: Mapping[str, str]) -> str:
+    setting = short.get(str(r.get("setting") or ""), "")
+    return str(r["policy"]) + (f" [{setting}]" if setting else "")
 
 
 def _sweep_figure(runs: Sequence[Mapping[str, Any]], summary: Sequence[Mapping[str, Any]]) -> str:
-    labels = [_cell_label(r) for r in summary]
+    short = _short_settings(summary)
+    labels = [_cell_label(r, short) for r in summary]
     n = len(labels)
     y = np.arange(n)[::-1]
     ok = [r for r in runs if r.get("error") is None]
@@ -658,6 +686,7 @@ def _sweep_table(summary: Sequence[Mapping[str, Any]]) -> str:
             return "-"
         return f"{100 * r['success_lo']:.0f}-{100 * r['success_hi']:.0f}%"
 
+    short = _short_settings(summary)
     rows, attrs = [], []
     for r in summary:
         errors = f" ({r['errors']} err)" if r.get("errors") else ""
@@ -665,7 +694,7 @@ def _sweep_table(summary: Sequence[Mapping[str, Any]]) -> str:
              else f"{r['finish_q1_s']:.1f}-{r['finish_q3_s']:.1f}")  # fmt: skip
         rows.append([
             (_e(r["policy"]), None, None),
-            (_e(r.get("setting") or "-"), None, None),
+            (_e(short.get(str(r.get("setting") or "")) or "-"), None, None),
             (f"{r['runs']}{errors}", "runs", r["runs"]),
             (pct(r.get("success_rate")), "success_rate", r.get("success_rate")),
             (ci(r), "success_lo", r.get("success_lo")),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -48,3 +49,27 @@ class FromFunction(Behavior):
 @pytest.fixture
 def fixed() -> type[Fixed]:
     return Fixed
+
+
+@pytest.fixture(scope="session")
+def sweep_page(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """``bbs sweep --format html`` of a small real sweep (its page's path), and its
+    ``--format json`` (for the HTML tests)."""
+    import json
+
+    import sweep_support
+    from click.testing import CliRunner
+
+    from bbs_replay.cli import main
+
+    tmp = tmp_path_factory.mktemp("sweep")
+    scenario = tmp / "short.toml"
+    scenario.write_text(sweep_support.short_scenario_text())
+    args = ["sweep", "--scenario", str(scenario), "--seeds", "0-1", "--policy", "weighted",
+            "--policy", "priority_wta", "--duration", "10", "--workers", "0",
+            "-o", str(tmp / "out")]  # fmt: skip
+    res = CliRunner().invoke(main, [*args, "--format", "html"])
+    assert res.exit_code == 0, res.output
+    again = CliRunner().invoke(main, [*args, "--format", "json"])  # no run again
+    assert again.exit_code == 0, again.output
+    return tmp / "out" / "summary.html", json.loads(again.stdout)

@@ -89,6 +89,14 @@ def test_the_sweep_page_renders(chromium: Browser, tmp_path: Path) -> None:
     assert seen["data"]["summary"] == summary
 
 
+def test_a_real_sweep_page_renders(
+    chromium: Browser, sweep_page: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    path, js = sweep_page
+    seen = _open(chromium, path.read_text(), tmp_path / "sweep.html")
+    assert len(seen["svgs"]) == 1 and seen["data"]["summary"] == js["summary"]
+
+
 def test_the_browser_sees_a_broken_page(chromium: Browser, tmp_path: Path) -> None:
     """The checks above can fail: a script error and a fetch are both caught."""
     bad = tmp_path / "bad.html"

@@ -247,3 +247,14 @@ def test_the_sweep_page_shows_the_rows_it_is_given() -> None:
     assert n == len(summary) * 8
     assert "2 with an error" in page and "(1 err)" in page  # seed 3 of both priority_wta cells
     assert sweep_html(runs, summary) == sweep_html(runs, summary)
+
+
+def test_bbs_sweep_format_html(sweep_page: tuple[Path, dict[str, Any]]) -> None:
+    path, js = sweep_page
+    page = path.read_text()
+    p = parse(page)
+    data = json.loads(p.json["sweep-data"])
+    assert data["summary"] == js["summary"]
+    assert [(r["policy"], r["seed"]) for r in data["runs"]] == [
+        ("weighted", 0), ("weighted", 1), ("priority_wta", 0), ("priority_wta", 1)]
+    assert p.svgs == 1 and p.fetches == [] and page.isascii()

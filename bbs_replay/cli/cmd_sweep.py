@@ -47,7 +47,7 @@ from .params import Duration
               help="Local worker processes (default: all cores; 0: in this process).")  # fmt: skip
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Run on a Dask cluster instead, e.g. tcp://HOST:8786.")  # fmt: skip
-@format_option()
+@format_option(("text", "json", "csv", "parquet", "html"))
 def sweep_cmd(
     scenario: str,
     seeds: str | None,
@@ -67,7 +67,9 @@ def sweep_cmd(
 
     Each finished run is a row of OUT/runs/*.parquet; interrupting keeps them, and running
     the same command again does only the missing runs. --format parquet writes
-    OUT/summary.parquet.
+    OUT/summary.parquet; --format html writes OUT/summary.html, a self-contained page with
+    the success rates and their intervals, and the distributions of time to finish and
+    minimum clearance, plotted.
     """
     from .. import get_policy
     from ..fleet import Grid, make_executor, parse_seeds, parse_settings, run_sweep
@@ -127,11 +129,43 @@ def sweep_cmd(
         })  # fmt: skip
     elif fmt == "text":
         click.echo(render_text(res))
+    elif fmt == "html":
+        page = out_dir / "summary.html"
+        page.write_text(render_html(res), encoding="utf-8")
+        click.echo(render_text(res))
+        click.echo(f"page -> {page}", err=True)
     else:
         path = out_dir / "summary.parquet" if fmt == "parquet" else None
         write_table(res.summary, fmt, path)
         if path is not None:
             click.echo(f"summary -> {path}", err=True)
+
+
+def _span(seeds: list[int]) -> str:
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    return ",".join(map(str, seeds)) if len(seeds) <= 12 else f"{len(seeds)} seeds"
+
+
+def render_html(res: Any) -> str:
+    """The sweep's page (``analyzers.html.sweep_html``): the summary and the run rows' keys
+    it plots."""
+    from analyzers.html import RUN_KEYS, sweep_html
+
+    from ..fleet.summary import verdict
+
+    g = res.grid.describe()
+    runs = [{k: r.get(k) for k in RUN_KEYS} for r in res.rows]
+    about = [
+        ("scenario", str(g["scenario"])),
+        ("seeds", _span(list(g["seeds"]))),
+        ("policies", ", ".join(g["policies"])),
+        ("settings", "; ".join(s or "(the scenario's)" for s in g["settings"])),
+        ("dataset", str(res.out_dir / "runs")),
+        ("executor", str(res.executor)),
+    ]
+    return sweep_html(runs, res.summary, title=f"Sweep of {g['scenario']!r}", about=about,
+                      notes=verdict(res.summary))  # fmt: skip
 
 
 def render_text(res: Any) -> str:
