@@ -1,10 +1,13 @@
 """Screenshots of the HTML pages for docs/images/ (headless Chromium, as the tests use it).
 
-    python scripts/html_screenshots.py [--out docs/images] [--height 1700]
+    python scripts/html_screenshots.py [--out docs/images] [--height 1700] [--sweep DIR]
 
 - ``report-html.png``: ``bbs report`` of the default scenario (seed 0, the demo's log) with
   ``--policy priority_wta``, the top of the page;
-- ``sweep-html.png``: the sweep page of the tests' synthetic rows (made up, not a real sweep).
+- ``sweep-html.png``: ``DIR/summary.html`` of a sweep run with ``--format html`` (the docs'
+  image: ``bbs sweep --seeds 0-7 --policy weighted --policy priority_wta --policy plain_mean
+  --set behaviors.avoid_obstacle.priority_high=40,80 -o DIR --format html``), or without
+  ``--sweep`` the page of the tests' synthetic rows.
 """
 
 from __future__ import annotations
@@ -31,20 +34,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "images")
     ap.add_argument("--height", type=int, default=1700, help="top pixels of the report page")
+    ap.add_argument("--sweep", type=Path, default=None, help="a sweep folder with summary.html")
     args = ap.parse_args()
     sink = MemorySink()
     simulate(load_scenario("default"), seed=0, sinks=[sink])
     log = from_memory(sink)
     data = analyze_report(log, policies=["priority_wta"])
     data.report["log"] = "run.mcap"
-    runs, summary = synthetic_sweep()
+    if args.sweep is not None:
+        sweep = (args.sweep / "summary.html").read_text()
+    else:
+        runs, summary = synthetic_sweep()
+        sweep = sweep_html(runs, summary, title="Sweep summary (synthetic rows)",
+                           about=[("rows", "made up by tests/test_html_report.py")])
     pages = {
         "report-html.png": (report_html(data, log), args.height),
-        "sweep-html.png": (sweep_html(runs, summary, title="Sweep summary (synthetic rows)",
-                                      about=[("scenario", "default"), ("seeds", "0-11"),
-                                             ("rows", "made up by tests/test_html_report.py")]),
-                           None),
-    }  # fmt: skip
+        "sweep-html.png": (sweep, None),
+    }
     with tempfile.TemporaryDirectory() as tmp, Browser(width=1200) as b:
         for name, (page, height) in pages.items():
             path = Path(tmp) / (name[:-4] + ".html")
