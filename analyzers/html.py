@@ -262,12 +262,12 @@ def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[st
             ax.step(s.t_s, s.value, where="post", lw=1.0, alpha=0.9,
                     color=_POLICY_COLORS[i % len(_POLICY_COLORS)], label=f"re-fused: {p}")
         spec = log.config.effectors.get(eff)
-        if spec is not None:
-            for bound in (spec.lo, spec.hi):
-                if math.isfinite(bound):
-                    ax.axhline(bound, color="#888", lw=0.8, ls=":")
+        bounds = [] if spec is None else [b for b in (spec.lo, spec.hi) if math.isfinite(b)]
+        for bound in bounds:
+            ax.axhline(bound, color="#888", lw=0.8, ls=":")
         ax.set_ylabel(f"{eff} ({unit})")
-        ax.set_title(f"{eff}: output over time (dotted: the effector's range)", loc="left",
+        note = " (dotted: the effector's range)" if bounds else ""
+        ax.set_title(f"{eff}: output over time{note}", loc="left",
                      y=1.0)  # a fixed title position: no layout pass to place it
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
         for ax, p in zip(axes[1:], policies, strict=True):
@@ -573,7 +573,7 @@ def report_html(data: ReportData, log: RunLog, *, title: str | None = None) -> s
                 "requested policy, at the logged ticks; shaded: ticks where a behavior held "
                 "the max-priority override live. Below: each behavior's share of the output "
                 f"as the policy attributes it, averaged over {INFLUENCE_BINS} time bins (grey: "
-                "idle ticks, nobody's).</figcaption></figure>"
+                "idle ticks, nobody's; white: no tick in the bin).</figcaption></figure>"
             )
             k += 1
         body += [f"<h3>Influence on {_e(eff)}</h3>", _influence_table(rep, eff, colors)]

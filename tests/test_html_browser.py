@@ -82,6 +82,26 @@ def test_a_log_of_another_robot_renders(chromium: Browser, tmp_path: Path) -> No
     assert seen["data"]["mission"] is None
 
 
+def test_an_imported_ros2_log_renders(chromium: Browser, tmp_path: Path) -> None:
+    """``bbs import`` of the twist_mux fixture bag, then ``bbs report --format html``."""
+    from click.testing import CliRunner
+
+    from bbs_replay.cli import main
+
+    ros2 = LOGS.parent / "ros2"
+    log_path, page = tmp_path / "imported.mcap", tmp_path / "imported.html"
+    runner = CliRunner()
+    res = runner.invoke(main, ["import", str(ros2 / "twist_mux_bag"), "--twist-mux",
+                               str(ros2 / "twist_mux.yaml"), "-o", str(log_path)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(main, ["report", str(log_path), "--policy", "weighted", "--no-shapley",
+                               "--format", "html", "-o", str(page)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    seen = _open(chromium, page.read_text(), tmp_path / "shown.html")
+    assert len(seen["svgs"]) == len(load(log_path).config.effectors) + 1
+    assert seen["data"]["live_policy"] == "twist_mux"
+
+
 def test_the_sweep_page_renders(chromium: Browser, tmp_path: Path) -> None:
     runs, summary = synthetic_sweep()
     seen = _open(chromium, sweep_html(runs, summary), tmp_path / "sweep.html")
