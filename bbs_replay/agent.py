@@ -21,13 +21,15 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Protocol
 
 from ._version import __version__
-from .components import Behavior, Component, Effector, Sensor
+from .components import Behavior, Component, Effector, Sensor, check_reading
 from .errors import ConfigError, PolicyError
 from .fusion import FuseContext, Fusion, LiveSet, finish
+from .interrupts import describe, is_stop, watch_sigint
 from .policies import Policy, get_policy
 from .records import EffectorOutput, Event, EventKind, Mode, Reading
 from .sinks import RunInfo, RunSummary, Sink
 from .stop import StopFlag
+from .timeutil import MAX_NS
 from .vote import Ballot, Vote, check_ballot
 
 _CONTROL, _WORLD, _SENSOR, _BEHAVIOR, _ARRIVAL, _EFFECTOR = range(6)
@@ -133,8 +135,14 @@ class Agent:
         set (by a signal handler, see :mod:`bbs_replay.stop`, or another thread) the run ends
         between two events, as interrupted, and the summary is returned.
         """
-        if isinstance(duration_ns, bool) or not isinstance(duration_ns, int) or duration_ns <= 0:
-            raise ConfigError(f"duration_ns must be an int > 0, got {duration_ns!r}")
+        if (isinstance(duration_ns, bool) or not isinstance(duration_ns, int)
+                or not 0 < duration_ns <= MAX_NS):  # fmt: skip
+            raise ConfigError(f"duration_ns must be an int in [1, 2**62], got {duration_ns!r}")
+        if (isinstance(physics_period_ns, bool) or not isinstance(physics_period_ns, int)
+                or not 0 < physics_period_ns <= MAX_NS):  # fmt: skip
+            raise ConfigError(
+                f"physics_period_ns must be an int in [1, 2**62], got {physics_period_ns!r}"
+            )
         if clock not in ("sim", "wall"):
             raise ConfigError(f"clock must be 'sim' or 'wall', got {clock!r}")
         self.check()
@@ -147,7 +155,8 @@ class Agent:
             run.push_control(t, action == "enable", name)
         self._run = run
         try:
-            return run.loop(progress, stop)
+            with watch_sigint():  # a real Ctrl-C stops; user code raising one is its fault
+                return run.loop(progress, stop)
         finally:
             self._run = None
 
@@ -208,6 +217,8 @@ class RunState:
         self.effectors = list(agent.effectors.values())
         self.effector_names = frozenset(agent.effectors)
         self.enabled = {b.name: b.enabled for b in self.behaviors}
+        self.sampling = {c.name: True for c in self.sensors}
+        self.fields = {c.name: c.fields for c in self.sensors}
         self.restarts = dict.fromkeys(agent.behaviors, 0)
         self.latest: dict[str, Reading | None] = dict.fromkeys(agent.sensors)
         policy = agent.policy
@@ -273,8 +284,8 @@ class RunState:
         for s in self.sinks:
             s.start(self.info)
         for c in (*self.sensors, *self.behaviors, *self.effectors):
-            c.setup()
             self.started.append(c)
+            self.start_component(c)
         world = self.world
         if world is not None and hasattr(world, "reset"):
             world.reset(self.seed)
@@ -289,8 +300,10 @@ class RunState:
         for c in self.started:
             try:
                 c.shutdown()
-            except Exception as err:  # shutdown must not mask the run's own outcome
-                self.emit_event(EventKind.FAULT, c.name, f"shutdown: {err!r}")
+            except BaseException as err:  # shutdown must not mask the run's own outcome
+                if is_stop(err):
+                    raise
+                self.fault(c.name, err, "shutdown: ")
         world = self.world
         if world is not None and hasattr(world, "metrics"):
             self.summary.mission = dict(world.metrics())
@@ -343,9 +356,9 @@ class RunState:
                     if payload < 0:  # an event-driven effector's tick on arrivals
                         out = self.event_tick(t, e, last)
                         if out is not None:
-                            e.apply(out)
+                            self.apply(e, out)
                         continue
-                    e.apply(self.tick(t, e, last))
+                    self.apply(e, self.tick(t, e, last))
                     self.push(self.activation(e, payload + 1), cls, key, payload + 1)
                 elif cls == _BEHAVIOR:
                     b = self.behaviors[key]
@@ -382,16 +395,42 @@ class RunState:
         return summary
 
     # -- one event each, shared with the real-time executor
+    def start_component(self, c: Component) -> None:
+        """``setup()`` at the start of the run. One that raises is that component's fault:
+        a sensor then never samples, a behavior is disabled, an effector still fuses (the
+        runtime does that) and still hands its outputs to ``apply``."""
+        try:
+            c.setup()
+        except BaseException as err:
+            if is_stop(err):
+                raise
+            self.fault(c.name, err, "setup: ")
+            if isinstance(c, Sensor):
+                self.sampling[c.name] = False
+            elif isinstance(c, Behavior):
+                self.set_enabled(c.name, False)
+
     def sense(self, t: int, sensor: Sensor) -> None:
+        if not self.sampling[sensor.name]:
+            return
         try:
             data = sensor.sample(t)
-        except Exception as err:
+        except BaseException as err:
+            if is_stop(err):
+                raise
             self.fault(sensor.name, err)
             return
         self.reading(Reading(sensor.name, t, data))
 
     def reading(self, reading: Reading) -> None:
-        """Keep a sensor's new reading as its latest and send it to the sinks."""
+        """Keep a sensor's new reading as its latest and send it to the sinks. A reading
+        that does not fit the sensor's declared fields is the sensor's fault: the previous
+        reading stays the latest."""
+        bad = check_reading(self.fields[reading.sensor], reading.data)
+        if bad is not None:
+            self.summary.faults[reading.sensor] = self.summary.faults.get(reading.sensor, 0) + 1
+            self.emit_event(EventKind.FAULT, reading.sensor, f"reading {bad}")
+            return
         self.latest[reading.sensor] = reading
         self.summary.readings += 1
         for s in self.sinks:
@@ -404,7 +443,9 @@ class RunState:
     def behave(self, t: int, b: Behavior) -> None:
         try:
             ballots = list(b.step(t, self.readings_for(b)) or ())
-        except Exception as err:
+        except BaseException as err:
+            if is_stop(err):
+                raise
             self.behavior_fault(b, err)
             return
         for ballot in self.accept(b, ballots):
@@ -418,8 +459,10 @@ class RunState:
             self.restarts[b.name] += 1
             try:
                 b.setup()
-            except Exception as err2:
-                self.fault(b.name, err2)
+            except BaseException as err2:
+                if is_stop(err2):
+                    raise
+                self.fault(b.name, err2, "setup: ")
                 self.set_enabled(b.name, False)
             else:
                 self.emit_event(
@@ -512,6 +555,16 @@ class RunState:
             s.output(out)
         return out
 
-    def fault(self, name: str, err: BaseException) -> None:
+    def apply(self, e: Effector, out: EffectorOutput) -> None:
+        """Hand ``out`` to the effector; ``apply``/``on_output`` is user code: one that
+        raises is the effector's fault and the effector goes on."""
+        try:
+            e.apply(out)
+        except BaseException as err:
+            if is_stop(err):
+                raise
+            self.fault(e.name, err, "apply: ")
+
+    def fault(self, name: str, err: BaseException, where: str = "") -> None:
         self.summary.faults[name] = self.summary.faults.get(name, 0) + 1
-        self.emit_event(EventKind.FAULT, name, f"{type(err).__name__}: {err}")
+        self.emit_event(EventKind.FAULT, name, where + describe(err))

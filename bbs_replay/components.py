@@ -15,8 +15,9 @@ Lifecycle, the same for all three (the framework owns the loop; users never call
 
 from __future__ import annotations
 
+import numbers
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, ClassVar, Literal
 
 from .errors import ConfigError
@@ -28,6 +29,84 @@ FieldType = Literal[
     "double", "int64", "bool", "string", "repeated double", "repeated int64", "repeated string"
 ]
 FIELD_TYPES: frozenset[str] = frozenset(FieldType.__args__)  # type: ignore[attr-defined]
+_I64 = 2**63
+
+
+def _double(v: object) -> bool:
+    if isinstance(v, bool) or not isinstance(v, numbers.Real):
+        return False
+    try:
+        float(v)
+    except (OverflowError, TypeError, ValueError):
+        return False
+    return True
+
+
+def _int64(v: object) -> bool:
+    return (not isinstance(v, bool) and isinstance(v, numbers.Integral)
+            and -_I64 <= int(v) < _I64)  # fmt: skip
+
+
+def _bool(v: object) -> bool:
+    return isinstance(v, bool) or type(v).__name__ == "bool_"  # numpy's bool
+
+
+def _string(v: object) -> bool:
+    if not isinstance(v, str):
+        return False
+    try:
+        v.encode()
+    except UnicodeEncodeError:  # a lone surrogate: not UTF-8
+        return False
+    return True
+
+
+_SCALAR_CHECKS: dict[str, Callable[[object], bool]] = {
+    "double": _double, "int64": _int64, "bool": _bool, "string": _string,
+}  # fmt: skip
+
+
+def check_reading(fields: Mapping[str, str], data: object) -> str | None:
+    """The problem with a sensor's reading ``data`` against its declared ``fields``, or
+    ``None``: it must be a mapping of declared field names (missing ones are the type's
+    default, as in protobuf) to values of the declared type that the log can hold (an
+    int64 in range, a double, a bool, a UTF-8 string, or a list of them). Never raises."""
+    if not isinstance(data, Mapping):
+        return f"must be a mapping of its fields, got {type(data).__name__}"
+    try:
+        items = list(data.items())
+    except Exception as err:  # a user's mapping may raise anything
+        return f"cannot be read: {type(err).__name__}"
+    for key, value in items:
+        ftype = fields.get(key) if isinstance(key, str) else None
+        if ftype is None:
+            return f"has field {str(key)[:60]!r}, which the sensor does not declare"
+        repeated = ftype.startswith("repeated ")
+        check = _SCALAR_CHECKS.get(ftype[9:] if repeated else ftype)
+        if check is None:
+            return f"field {key!r} has an unknown declared type {ftype!r}"
+        if repeated:
+            if isinstance(value, str | bytes | Mapping) or not isinstance(value, Iterable):
+                return f"field {key!r} must be a list ({ftype}), got {type(value).__name__}"
+            try:
+                bad = next((x for x in value if not check(x)), _OK)
+            except Exception as err:
+                return f"field {key!r} cannot be read: {type(err).__name__}"
+            if bad is not _OK:
+                return f"field {key!r} ({ftype}) holds {type(bad).__name__} {_show(bad)}"
+        elif not check(value):
+            return f"field {key!r} must be {ftype}, got {type(value).__name__} {_show(value)}"
+    return None
+
+
+_OK = object()
+
+
+def _show(x: object) -> str:
+    try:
+        return repr(x)[:40]
+    except Exception:
+        return "?"
 
 
 class Component(ABC):  # noqa: B024 - abstract by role; the hooks have no-op defaults

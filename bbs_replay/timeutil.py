@@ -8,6 +8,9 @@ from __future__ import annotations
 
 NS_PER_S = 1_000_000_000
 NS_PER_MS = 1_000_000
+#: the largest time or duration the runtime accepts (2**62 ns, about 146 years): any sum of
+#: two of them (a Unix-epoch arrival plus a lifetime) still fits the log's int64
+MAX_NS = 2**62
 
 
 def seconds(s: float) -> int:

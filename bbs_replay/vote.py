@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .timeutil import MAX_NS
+
 
 @dataclass(frozen=True, slots=True)
 class Ballot:
@@ -56,20 +58,25 @@ def check_ballot(
 ) -> tuple[str, str] | None:
     """Return ``(field, problem)`` if ``ballot`` breaks the vote rules, else ``None``.
 
-    Kept as a pure function so the runtime, the replayer and user code share one rule.
+    The rules are what the log can hold (docs/log-format.md): a finite double value, a
+    priority in ``[0, p_max]``, an integer lifetime in ``[1, MAX_NS]`` (so that arrival plus
+    lifetime fits the log's int64), an effector the agent has. Never raises, whatever
+    ``ballot`` holds. Kept as a pure function so the runtime, the replayer and user code share
+    one rule.
     """
     if not isinstance(ballot, Ballot):
         return ("ballot", f"must be a Ballot, got {type(ballot).__name__}")
-    if ballot.effector not in effectors:
-        return ("effector", f"is unknown: {ballot.effector!r}")
-    value = ballot.value
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return ("value", f"must be a number, got {type(value).__name__}")
-    if not math.isfinite(value):
-        return ("value", f"must be finite, got {value}")
-    prio = ballot.priority
-    if isinstance(prio, bool) or not isinstance(prio, int | float):
-        return ("priority", f"must be a number, got {type(prio).__name__}")
+    eff = ballot.effector
+    if not isinstance(eff, str):
+        return ("effector", f"must be a string, got {type(eff).__name__}")
+    if eff not in effectors:
+        return ("effector", f"is unknown: {eff[:80]!r}")
+    value = _as_double(ballot.value)
+    if isinstance(value, str):
+        return ("value", value)
+    prio = _as_double(ballot.priority, finite=False)
+    if isinstance(prio, str):
+        return ("priority", prio)
     if not (0.0 <= prio <= p_max):  # also false for NaN
         return ("priority", f"must be in [0, {p_max:g}], got {prio}")
     life = ballot.lifetime_ns
@@ -77,4 +84,20 @@ def check_ballot(
         return ("lifetime_ns", f"must be an int number of ns, got {type(life).__name__}")
     if life <= 0:
         return ("lifetime_ns", f"must be > 0, got {life}")
+    if life > MAX_NS:
+        return ("lifetime_ns", f"must be at most {MAX_NS} ns (146 years), got {life:.3g}")
     return None
+
+
+def _as_double(x: object, *, finite: bool = True) -> float | str:
+    """``x`` as a (finite) float, or the problem with it."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return f"must be a number, got {type(x).__name__}"
+    try:
+        f = float(x)
+    except OverflowError:
+        bits = x.bit_length() if isinstance(x, int) else 0
+        return f"must be a finite double, got an int of {bits} bits"
+    if finite and not math.isfinite(f):
+        return f"must be finite, got {f}"
+    return f

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -204,8 +206,8 @@ def test_recorder_finishes_the_file_when_the_run_raises(tmp_path: Path) -> None:
 
     def apply(out: Any) -> None:
         boom["n"] += 1
-        if boom["n"] == 300:
-            raise KeyboardInterrupt
+        if boom["n"] == 300:  # a real Ctrl-C (a KeyboardInterrupt raised by code is a fault)
+            os.kill(os.getpid(), signal.SIGINT)
         original(out)
 
     agent.effectors["speed"].apply = apply  # type: ignore[method-assign]

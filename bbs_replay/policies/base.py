@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Literal
 
 from ..errors import PolicyError
 from ..fusion import FuseContext, FuseFn, Fusion
+from ..interrupts import describe, is_stop
 from ..records import Mode
 from ..vote import Vote
 
@@ -88,33 +89,72 @@ class Policy:
         return self.attribution if self.attribution is not None else GENERIC
 
     def run(self, live: Sequence[Vote], ctx: FuseContext) -> Fusion:
-        """Call ``fuse`` and normalize its answer; a raise or a non-finite value becomes a
+        """Call ``fuse`` and normalize its answer: a raise (any exception, ``SystemExit``
+        included, but not a real Ctrl-C), a value that is not a finite double, a mode that is
+        not one of :class:`Mode`, or a winner that is not a string becomes a
         :class:`PolicyError` naming the policy, the effector and the tick."""
         try:
             out = self.fuse(live, ctx)
-        except Exception as err:
+        except BaseException as err:
+            if is_stop(err):
+                raise
             raise PolicyError(
                 f"policy {self.name!r} raised on effector {ctx.effector!r} at t={ctx.t_ns} ns: "
-                f"{type(err).__name__}: {err}"
+                f"{describe(err)}"
             ) from err
         if out is None:
             return Fusion(None, Mode.IDLE) if not live else self._bad(ctx, "None")
         if not isinstance(out, Fusion):
-            if isinstance(out, bool) or not isinstance(out, int | float):
-                return self._bad(ctx, repr(out))
-            out = Fusion(float(out), Mode.FUSED)
+            value = _finite(out)
+            if value is None:
+                return self._bad(ctx, _show(out))
+            return Fusion(value, Mode.FUSED)
+        mode = out.mode
+        if not isinstance(mode, Mode):
+            if isinstance(mode, bool) or not isinstance(mode, int) or mode not in _MODES:
+                names = ", ".join(Mode.__members__)
+                return self._bad(ctx, f"mode {_show(mode)}, not one of {names}")
+            mode = Mode(mode)
+        winner = out.winner
+        if winner is not None and not isinstance(winner, str):
+            return self._bad(ctx, f"winner {_show(winner)}, not a string")
         if out.value is None:
-            if out.mode is not Mode.IDLE:
-                return self._bad(ctx, f"no value with mode {out.mode.name}")
+            if mode is not Mode.IDLE:
+                return self._bad(ctx, f"no value with mode {mode.name}")
+            return Fusion(None, mode, winner)
+        value = _finite(out.value)
+        if value is None:
+            return self._bad(ctx, _show(out.value))
+        if value is out.value and mode is out.mode:
             return out
-        if not math.isfinite(out.value):
-            return self._bad(ctx, repr(out.value))
-        return out
+        return Fusion(value, mode, winner)
 
     def _bad(self, ctx: FuseContext, what: str) -> Fusion:
         raise PolicyError(
             f"policy {self.name!r} returned {what} on effector {ctx.effector!r} at t={ctx.t_ns} ns"
         )
+
+
+_MODES = frozenset(int(m) for m in Mode)
+
+
+def _finite(x: object) -> float | None:
+    """``x`` as a finite float (the log's double), else ``None``."""
+    if isinstance(x, bool) or not isinstance(x, int | float):
+        return None
+    try:
+        f = float(x)
+    except OverflowError:
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _show(x: object) -> str:
+    try:
+        text = repr(x)
+    except Exception:
+        return f"a {type(x).__name__}"
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def run_policy(policy: Policy, live: Sequence[Vote], ctx: FuseContext) -> Fusion:
