@@ -96,9 +96,16 @@ def analyze_report(
     eff_rows: list[dict[str, Any]] = []
     live_results = {}
     results: dict[tuple[str, str], EffectorInfluence] = {}
+    policy_errors: list[dict[str, Any]] = []
     for eff in prep.specs:
         for p in pols:
             ei = analyze_effector(prep, eff, resolved[p], shapley=shapley)
+            if ei.tw.errors:
+                policy_errors.append({"effector": eff, "policy": p, "ticks": ei.tw.n,
+                                      "errors": ei.tw.errors,
+                                      "first_error": ei.tw.first_error})  # fmt: skip
+                notes.append(f"policy {p!r} failed on {ei.tw.errors} of {ei.tw.n} ticks of "
+                             f"{eff!r} (held idle there): {ei.tw.first_error}")  # fmt: skip
             if ei.shapley_note:
                 notes.append(ei.shapley_note)
             results[(eff, p)] = ei
@@ -128,6 +135,7 @@ def analyze_report(
         "legs_source": leg_note,
         "seed_claim": seed_claim(log, prep, window, known) if with_seed_claim else None,
         "recovered": bool(getattr(log, "recovered", False)),
+        "policy_errors": policy_errors,
         "notes": notes,
     }
     return ReportData(report, results, window)

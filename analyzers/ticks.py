@@ -54,6 +54,8 @@ class TickWeights:
     path: str = "slots"
     attribution: str = ""
     generic_attribution: bool = False
+    errors: int = 0  # ticks where the policy failed (held idle there)
+    first_error: str | None = None
 
     @property
     def n(self) -> int:
@@ -72,6 +74,7 @@ def _tw(prep: Prepared, effector: str, pol: Policy, sh: Shares, rep: Replayed | 
         sh.count, sh.weight, sh.override, sh.suppressed,
         None if rep is None else rep.value, None if rep is None else rep.mode,
         None if rep is None else rep.clamped, path, attr.name, attr.generic,
+        0 if rep is None else rep.errors, None if rep is None else rep.first_error,
     )  # fmt: skip
 
 
@@ -140,11 +143,15 @@ def _generic(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
     value = np.empty(n)
     mode = np.empty(n, dtype=np.int8)
     clamped = np.empty(n, dtype=bool)
+    errors, first_error = 0, None
     for tk in generic_ticks(votes, ticks, spec, pol, p_max=prep.p_max,
                             supersede=pol.uses_supersede(prep.supersede),
                             env=prep.env.get(effector)):  # fmt: skip
         i, live, m = tk.index, tk.live, tk.mode
         value[i], mode[i], clamped[i] = tk.value, int(m), tk.clamped
+        if tk.error is not None:
+            errors += 1
+            first_error = first_error or tk.error
         for vote in live:
             j = index[vote.behavior]
             live_m[j, i] = True
@@ -159,7 +166,8 @@ def _generic(prep: Prepared, effector: str, pol: Policy) -> TickWeights:
                 if vote.priority == 0.0 and shares.get(vote.behavior, 0.0) == 0.0:
                     supp[index[vote.behavior], i] = True
     sh = Shares(live_m, count, weight, over, supp)
-    rep = Replayed(pol.name, effector, ticks, value, mode, [], count.sum(axis=0), clamped)
+    rep = Replayed(pol.name, effector, ticks, value, mode, [], count.sum(axis=0), clamped,
+                   errors, first_error)  # fmt: skip
     return _tw(prep, effector, pol, sh, rep, "generic")
 
 

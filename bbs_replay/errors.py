@@ -31,3 +31,14 @@ class PolicyError(BBSError):
 
 class LogError(BBSError):
     """A log file is missing, unreadable, not MCAP, or not a bbs log."""
+
+
+class WriteError(BBSError):
+    """An output file cannot be written (a full disk, a write error): names the file and the
+    cause."""
+
+    def __init__(self, path: object, err: BaseException) -> None:
+        self.path = str(path)
+        cause = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        self.cause = cause or type(err).__name__
+        super().__init__(f"{self.path}: cannot write: {self.cause}")

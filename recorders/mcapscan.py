@@ -95,6 +95,8 @@ def open_mcap(path: str | Path) -> Scan:
         raise LogError(f"{p}: no such file")
     if p.is_dir():
         raise LogError(f"{p}: is a directory, not a log file")
+    if not p.is_file():
+        raise LogError(f"{p}: not a regular file (a FIFO or a device?); bbs reads log files")
     size = p.stat().st_size
     if size == 0:
         raise LogError(f"{p}: the file is empty, not an MCAP log")

@@ -75,6 +75,8 @@ def _imports(module: str, *, top_level_only: bool = False) -> Iterator[tuple[str
 
 
 def _group(module: str) -> str:
+    if module == "bbs_replay._entry":  # the `bbs` script's entry point: the command line
+        return "bbs_replay.cli"
     if module.startswith(
         ("bbs_replay.cli", "bbs_replay.sim", "bbs_replay.replay", "bbs_replay.fleet")
     ):

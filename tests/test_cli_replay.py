@@ -123,7 +123,7 @@ def test_the_default_policy_is_the_live_one(sim_log: Path) -> None:
         (["--policy", "no_such_module:fn"], "cannot import module 'no_such_module'"),
         (["--drop", "ghost"], "--drop: the log has no behavior 'ghost'"),
         (["--set-priority", "wander=1000"], "--set-priority wander=1000.0: must be in [0, 100]"),
-        (["--scale-lifetime", "0"], "--scale-lifetime *=0.0: factor must be finite and > 0"),
+        (["--scale-lifetime", "0"], "--scale-lifetime *=0.0: factor must be in (0, 1e+06]"),
         (["--set-priority", "wander"], "expected NAME=VALUE"),
         (["--set-priority", "wander=abc"], "is not a number"),
         (["--add-latency", "wander=5parsecs"], "is not a duration"),

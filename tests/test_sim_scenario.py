@@ -61,7 +61,7 @@ def test_minimal_file_takes_defaults(tmp_path: Path) -> None:
     ("fixture", "message"),
     [
         ("unknown_key.toml", "unknown_key.toml: unknown key 'sensors.sonar.rat'"),
-        ("negative_rate.toml", "behaviors.track_buoy.rate_hz: must be > 0, got -5"),
+        ("negative_rate.toml", "behaviors.track_buoy.rate_hz: must be >= 0.001, got -5"),
         (
             "buoy_outside.toml",
             "buoy_outside.toml: world.buoys[2]: buoy at y=45 is outside the canal (0..30)",

@@ -15,8 +15,10 @@ import click
 
 from .._version import __version__
 from ..errors import BBSError
+from ..interrupts import watch_sigint
 from ..replay.whatif import WhatIfError
 from ..stop import Stopped
+from .output import printable
 
 
 class _UsageLine(click.ClickException):
@@ -29,26 +31,39 @@ class _UsageLine(click.ClickException):
 class _Group(click.Group):
     def invoke(self, ctx: click.Context) -> Any:
         try:
-            return super().invoke(ctx)
+            with watch_sigint():  # a real Ctrl-C stops; user code raising one is its fault
+                result = super().invoke(ctx)
+                sys.stdout.flush()
+                return result
         except click.UsageError as err:
             where = f"bbs {err.ctx.info_name}" if err.ctx and err.ctx.info_name else "bbs"
             raise _UsageLine(f"{err.format_message()} (see {where} --help)") from err
         except WhatIfError as err:  # the library names the field; the user typed a flag
             from .params import what_if_message
 
-            raise click.ClickException(what_if_message(err)) from err
+            raise click.ClickException(printable(what_if_message(err))) from err
         except BBSError as err:
-            raise click.ClickException(str(err)) from err
+            raise click.ClickException(printable(str(err))) from err
         except (FileNotFoundError, IsADirectoryError, PermissionError) as err:
             if err.filename is None:
-                raise click.ClickException(str(err)) from err
-            raise click.ClickException(f"{err.filename}: {err.strerror or err}") from err
+                raise click.ClickException(printable(str(err))) from err
+            raise click.ClickException(
+                printable(f"{err.filename}: {err.strerror or err}")
+            ) from err
         except BrokenPipeError:  # `bbs ... | head` is fine
             sys.stderr.close()
             return None
         except Stopped as err:  # SIGINT, SIGTERM or SIGHUP where no log was being written
             click.echo(f"\n{err}", err=True)
             sys.exit(err.exit_status)
+        except OSError as err:  # writing stdout (a full disk under `bbs ... > file`)
+            where = err.filename if err.filename is not None else "standard output"
+            raise click.ClickException(
+                printable(f"{where}: cannot write: {err.strerror or err}")
+            ) from err
+        except KeyboardInterrupt:
+            click.echo("\nbbs: interrupted", err=True)
+            sys.exit(130)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

@@ -28,7 +28,8 @@ OVERLAY = ("plain_mean", "priority_wta", "consume_once")
     show_default=True,
     help="Where to write the files.",
 )
-@click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=None,
+              help="Seed (default: the scenario's).")  # fmt: skip
 def demo_cmd(out_dir: Path, seed: int | None) -> None:
     """Record the built-in boat scenario, replay it under every built-in policy, re-simulate
     it under each, report who steered, and write the .mcap and a Rerun .rrd."""

@@ -9,7 +9,6 @@ from typing import Any
 
 import click
 
-from ..errors import ConfigError
 from ..sinks import RunSummary
 from ..stop import StopFlag
 from ..timeutil import NS_PER_S
@@ -24,7 +23,8 @@ from .params import Duration
     "--scenario", default="default", show_default=True,
     help="A built-in scenario name or a scenario .toml file.",
 )  # fmt: skip
-@click.option("--seed", type=int, default=None, help="Seed (default: the scenario's).")
+@click.option("--seed", type=click.IntRange(0, 2**63 - 1), default=None,
+              help="Seed (default: the scenario's).")  # fmt: skip
 @click.option(
     "--duration", type=Duration(minimum=1), default=None,
     help="Simulated time, e.g. 60s, 1.5min; a bare number is seconds (default: the "
@@ -56,6 +56,7 @@ def record_cmd(
     from recorders.threaded import ThreadedRecorder
 
     from ..sim import build, load_scenario
+    from ..sim.scenario import check_run_length
     from ..stop import stop_on_signals
     from .cmd_run import (
         exit_interrupted,
@@ -64,10 +65,10 @@ def record_cmd(
         stop_status,
     )
 
-    if duration is not None and duration >= 10**9 * NS_PER_S:
-        raise ConfigError(f"--duration must be under 1e9 s, got {duration / NS_PER_S:g} s")
     target = log_target(output, force)
     sc = load_scenario(scenario)
+    if duration is not None:
+        check_run_length(sc.config, duration / NS_PER_S, "--duration")
     setup = build(sc, seed=seed, policy=policy)
     duration_ns = setup.duration_ns if duration is None else duration
     rec: Any

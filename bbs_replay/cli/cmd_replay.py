@@ -15,7 +15,15 @@ from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, serie
 from ..runlog import RunLog
 from ..timeutil import to_seconds
 from . import main
-from .output import check_parent, dump_json, format_option, output_option, text_table, write_table
+from .output import (
+    check_parent,
+    dump_json,
+    format_option,
+    output_option,
+    text_table,
+    warn,
+    write_table,
+)
 from .params import (
     build_what_if,
     parse_ticks,
@@ -132,13 +140,12 @@ def replay_cmd(
         _write_series(pl.concat(frames, how="vertical") if frames else pl.DataFrame(),
                       series_path)  # fmt: skip
     if log.recovered:
-        click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
+        warn(f"{log_path}: {log.recovery_note}")
     for r in rows:
         if r["errors"]:
-            click.echo(
-                f"warning: policy {r['policy']!r} failed on {r['errors']} tick(s) of "
-                f"{r['effector']!r} (held idle there): {r['first_error']}",
-                err=True,
+            warn(
+                f"policy {r['policy']!r} failed on {r['errors']} tick(s) of "
+                f"{r['effector']!r} (held idle there): {r['first_error']}"
             )
     if fmt == "json":
         dump_json({

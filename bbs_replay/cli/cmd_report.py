@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from . import main
-from .output import dump_json, emit_text, format_option, output_option, write_table
+from .output import dump_json, emit_text, format_option, output_option, warn, write_table
 from .params import trust_option, window_options
 
 
@@ -102,7 +102,12 @@ def report_cmd(
     rep = data.report
     rep["log"] = str(log_path)
     if log.recovered:
-        click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
+        warn(f"{log_path}: {log.recovery_note}")
+    for e in rep["policy_errors"]:
+        warn(
+            f"policy {e['policy']!r} failed on {e['errors']} of {e['ticks']} tick(s) "
+            f"of {e['effector']!r} (held idle there): {e['first_error']}"
+        )
     if fmt == "json":
         dump_json(rep, output)
     elif fmt == "html":

@@ -9,7 +9,7 @@ import click
 
 from ..errors import BBSError
 from . import main
-from .output import check_parent
+from .output import check_parent, warn
 from .params import resolve_window, window_options
 
 
@@ -56,7 +56,7 @@ def view_cmd(
     log = load(log_path)
     t_load = time.perf_counter() - t0
     if log.recovered:
-        click.echo(f"warning: {log_path}: {log.recovery_note}", err=True)
+        warn(f"{log_path}: {log.recovery_note}")
     t0 = time.perf_counter()
     window = resolve_window(log, start, end)
     paths = write_rrd(log, out, policies=policies, spawn=spawn, window=window)

@@ -20,6 +20,23 @@ from ..errors import BBSError
 
 FORMATS_TABLE = ("text", "json", "csv", "parquet")
 
+# control characters (C0, DEL, C1) and the bidirectional overrides, which a file's text could
+# use to rewrite or hide what a terminal shows
+_CONTROLS = {c: f"\\x{c:02x}" for c in (*range(32), *range(127, 160))}
+_CONTROLS |= {ord("\r"): "\\r", ord("\n"): "\\n", ord("\t"): "\\t"}
+_CONTROLS |= {c: f"\\u{c:04x}" for c in (*range(0x202A, 0x202F), *range(0x2066, 0x206A))}
+
+
+def printable(text: str) -> str:
+    """``text`` with control characters escaped (``\\r``, ``\\x1b``, ...): an error message
+    or warning never echoes raw control characters from a file."""
+    return text.translate(_CONTROLS)
+
+
+def warn(message: str) -> None:
+    """One ``warning: ...`` line on stderr, control characters escaped."""
+    click.echo("warning: " + printable(message), err=True)
+
 
 def format_option(choices: Sequence[str] = FORMATS_TABLE) -> Callable[[Any], Any]:
     return click.option(

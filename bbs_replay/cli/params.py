@@ -13,6 +13,7 @@ import click
 from ..logcut import Selection
 from ..replay import WhatIf, WhatIfError
 from ..runlog import RunLog
+from ..timeutil import MAX_NS
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -32,8 +33,10 @@ def parse_duration_ns(text: str, *, what: str) -> int:
         raise click.BadParameter(f"{what}: {text!r} is not a duration ({DURATION_FORMS})")
     number, unit = m.groups()
     value = float(number) * _UNITS[unit or BARE_UNIT]
-    if not math.isfinite(value) or abs(value) >= 2**63:
-        raise click.BadParameter(f"{what}: {text!r} is out of range")
+    if not math.isfinite(value):
+        raise click.BadParameter(f"{what}: {text!r} is not finite")
+    if abs(value) > MAX_NS:
+        raise click.BadParameter(f"{what}: {text!r} is too long (at most 2**62 ns, 146 years)")
     return round(value)
 
 

@@ -13,6 +13,11 @@ from dataclasses import dataclass, field
 import polars as pl
 
 from ..errors import ConfigError
+from ..timeutil import MAX_NS
+
+#: the largest factor a what-if scales by, and the longest latency it adds (one day)
+MAX_FACTOR = 1e6
+MAX_LATENCY_NS = 86_400 * 10**9
 
 
 class WhatIfError(ConfigError):
@@ -80,14 +85,17 @@ class WhatIf:
             if not 0.0 <= p <= new_p_max:
                 raise WhatIfError("set_priority", f"{b}={p}", f"must be in [0, {new_p_max:g}]")
         for b, f in self.scale_priority.items():
-            if not 0.0 <= f < math.inf:
-                raise WhatIfError("scale_priority", f"{b}={f}", "factor must be finite and >= 0")
+            if not 0.0 <= f <= MAX_FACTOR:
+                raise WhatIfError("scale_priority", f"{b}={f}",
+                                  f"factor must be in [0, {MAX_FACTOR:g}]")  # fmt: skip
         for b, f in self.scale_lifetime.items():
-            if not 0.0 < f < math.inf:
-                raise WhatIfError("scale_lifetime", f"{b}={f}", "factor must be finite and > 0")
+            if not 0.0 < f <= MAX_FACTOR:
+                raise WhatIfError("scale_lifetime", f"{b}={f}",
+                                  f"factor must be in (0, {MAX_FACTOR:g}]")  # fmt: skip
         for b, ns in self.add_latency_ns.items():
-            if ns < 0:
-                raise WhatIfError("add_latency_ns", b, f"latency must be >= 0, got {ns} ns")
+            if not 0 <= ns <= MAX_LATENCY_NS:
+                raise WhatIfError("add_latency_ns", b, f"latency must be in [0, 1 day], got "
+                                  f"{ns / 1e9:g} s")  # fmt: skip
 
     def apply(self, votes: pl.DataFrame, p_max: float) -> pl.DataFrame:
         """The changed vote stream, sorted by ``(arrival_ns, seq)`` again."""
@@ -109,7 +117,8 @@ class WhatIf:
             for b, f in self.scale_lifetime.items():
                 cond = pl.lit(True) if b == "*" else pl.col("behavior") == b
                 life = pl.when(cond).then(life * f).otherwise(life)
-            df = df.with_columns(life.round().cast(pl.Int64).clip(1, None).alias("lifetime_ns"))
+            life = life.round().clip(1.0, float(MAX_NS))  # what the log can hold
+            df = df.with_columns(life.cast(pl.Int64).alias("lifetime_ns"))
         if self.add_latency_ns:
             arr = pl.col("arrival_ns")
             for b, ns in self.add_latency_ns.items():

@@ -31,6 +31,18 @@ from ..policies import get_policy
 from ..timeutil import hz, seconds
 
 BUOY_COLORS = ("red", "green")
+
+# Bounds (docs/simulation.md): every number is finite and, unless its own bound says
+# otherwise, within +-MAX_NUMBER; sizes are capped so that a scenario never takes gigabytes.
+MAX_SCENARIO_BYTES = 1 << 20  # the file
+MAX_NUMBER = 1e6
+MAX_DURATION_S = 86_400.0  # one simulated day
+MIN_RATE_HZ, MAX_RATE_HZ = 0.001, 10_000.0  # a period from 1000 s down to 0.1 ms
+MAX_PHASE_MS = 3_600_000.0  # one hour
+MAX_LIFETIME_S = 3_600.0
+MAX_LATENCY_MS = 60_000.0
+MAX_ITEMS = 1_000  # buoys, obstacles
+MAX_MESSAGES = 10_000_000  # estimated messages of a run: duration x the components' rates
 DOCK_COLOR = "yellow"
 
 
@@ -59,10 +71,10 @@ class MetaSpec:
 
     name: str = "unnamed"
     description: str = ""
-    seed: int = field(default=0, metadata=_ge(0))
-    duration_s: float = _num(240.0, gt=0.0)
+    seed: int = field(default=0, metadata={"ge": 0, "le": 2**63 - 1})
+    duration_s: float = _num(240.0, gt=0.0, le=MAX_DURATION_S)
     policy: str = "weighted"
-    p_max: float = _num(100.0, gt=0.0)
+    p_max: float = _num(100.0, gt=0.0, le=1e9)
     physics_hz: float = _num(100.0, ge=1.0, le=10000.0)
     snapshot_hz: float = _num(10.0, gt=0.0, le=10.0)
 
@@ -76,7 +88,7 @@ class StartSpec:
 
     x: float = 5.0
     y: float = 15.0
-    heading_deg: float = 0.0
+    heading_deg: float = _num(0.0, ge=-360.0, le=360.0)
     speed_mps: float = _num(0.0, ge=0.0)
 
 
@@ -84,8 +96,8 @@ class StartSpec:
 class CurrentSpec:
     """``[world.current]``: a uniform water current (m/s) that carries the boat."""
 
-    vx: float = 0.0
-    vy: float = 0.0
+    vx: float = _num(0.0, ge=-100.0, le=100.0)
+    vy: float = _num(0.0, ge=-100.0, le=100.0)
 
 
 @dataclass(frozen=True)
@@ -107,8 +119,8 @@ class ObstacleSpec:
     x: float
     y: float
     radius: float = _num(1.5, gt=0.0)
-    vx: float = 0.0
-    vy: float = 0.0
+    vx: float = _num(0.0, ge=-100.0, le=100.0)
+    vy: float = _num(0.0, ge=-100.0, le=100.0)
 
 
 @dataclass(frozen=True)
@@ -147,7 +159,7 @@ class BoatSpec:
 
     radius_m: float = _num(1.0, gt=0.0)
     max_speed_mps: float = _num(3.0, gt=0.0)
-    max_turn_rate_dps: float = _num(30.0, gt=0.0)
+    max_turn_rate_dps: float = _num(30.0, gt=0.0, le=3600.0)
     speed_tau_s: float = _num(1.0, gt=0.0)
     turn_tau_s: float = _num(0.8, gt=0.0)
     min_steer_speed_mps: float = _num(0.2, ge=0.0)
@@ -161,8 +173,8 @@ class BoatSpec:
 class CameraSpec:
     """``[sensors.camera]``: a blob finder for buoys and the dock."""
 
-    rate_hz: float = _num(10.0, gt=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(10.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     jitter_ms: float = _num(0.0, ge=0.0)
     fov_deg: float = _num(100.0, gt=0.0, le=360.0)
     range_m: float = _num(50.0, gt=0.0)
@@ -176,8 +188,8 @@ class CameraSpec:
 class PositionSpec:
     """``[sensors.position]``: x, y, heading and speed through the water."""
 
-    rate_hz: float = _num(20.0, gt=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(20.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     jitter_ms: float = _num(0.0, ge=0.0)
     xy_noise_m: float = _num(0.3, ge=0.0)
     heading_noise_deg: float = _num(1.0, ge=0.0)
@@ -188,10 +200,10 @@ class PositionSpec:
 class SonarSpec:
     """``[sensors.sonar]``: a fan of beams giving ranges to banks and obstacles."""
 
-    rate_hz: float = _num(10.0, gt=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(10.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     jitter_ms: float = _num(0.0, ge=0.0)
-    beams: int = field(default=19, metadata=_ge(2))
+    beams: int = field(default=19, metadata={"ge": 2, "le": 1000})
     fan_deg: float = _num(180.0, gt=0.0, le=360.0)
     range_m: float = _num(20.0, gt=0.0)
     noise_m: float = _num(0.1, ge=0.0)
@@ -209,8 +221,8 @@ class SensorsSpec:
 class EffectorSpec:
     """``[effectors.speed]`` / ``[effectors.turn_rate]``; the ranges come from the boat."""
 
-    rate_hz: float = _num(10.0, gt=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(10.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     jitter_ms: float = _num(0.0, ge=0.0)
 
 
@@ -222,10 +234,10 @@ class EffectorsSpec:
 
 @dataclass(frozen=True)
 class CruiseSpec:
-    rate_hz: float = _num(2.0, gt=0.0)
-    lifetime_s: float = _num(1.5, ge=0.001)
-    latency_ms: float = _num(0.0, ge=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(2.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    lifetime_s: float = _num(1.5, ge=0.001, le=MAX_LIFETIME_S)
+    latency_ms: float = _num(0.0, ge=0.0, le=MAX_LATENCY_MS)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     enabled: bool = True
     priority: float = _num(10.0, ge=0.0)
     speed_mps: float = _num(2.0, ge=0.0)
@@ -233,10 +245,10 @@ class CruiseSpec:
 
 @dataclass(frozen=True)
 class TrackBuoySpec:
-    rate_hz: float = _num(5.0, gt=0.0)
-    lifetime_s: float = _num(0.6, ge=0.001)
-    latency_ms: float = _num(0.0, ge=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(5.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    lifetime_s: float = _num(0.6, ge=0.001, le=MAX_LIFETIME_S)
+    latency_ms: float = _num(0.0, ge=0.0, le=MAX_LATENCY_MS)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     enabled: bool = True
     priority: float = _num(30.0, ge=0.0)
     gain: float = _num(1.5, gt=0.0)
@@ -248,10 +260,10 @@ class TrackBuoySpec:
 
 @dataclass(frozen=True)
 class AvoidSpec:
-    rate_hz: float = _num(10.0, gt=0.0)
-    lifetime_s: float = _num(0.3, ge=0.001)
-    latency_ms: float = _num(0.0, ge=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(10.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    lifetime_s: float = _num(0.3, ge=0.001, le=MAX_LIFETIME_S)
+    latency_ms: float = _num(0.0, ge=0.0, le=MAX_LATENCY_MS)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     enabled: bool = True
     safe_m: float = _num(10.0, gt=0.0)
     imminent_m: float = _num(2.5, gt=0.0)
@@ -263,10 +275,10 @@ class AvoidSpec:
 
 @dataclass(frozen=True)
 class WanderSpec:
-    rate_hz: float = _num(1.0, gt=0.0)
-    lifetime_s: float = _num(2.5, ge=0.001)
-    latency_ms: float = _num(0.0, ge=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(1.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    lifetime_s: float = _num(2.5, ge=0.001, le=MAX_LIFETIME_S)
+    latency_ms: float = _num(0.0, ge=0.0, le=MAX_LATENCY_MS)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     enabled: bool = True
     turn_dps: float = _num(12.0, ge=0.0)
     speed_mps: float = _num(1.0, ge=0.0)
@@ -274,10 +286,10 @@ class WanderSpec:
 
 @dataclass(frozen=True)
 class DockBehaviorSpec:
-    rate_hz: float = _num(2.0, gt=0.0)
-    lifetime_s: float = _num(1.2, ge=0.001)
-    latency_ms: float = _num(0.0, ge=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(2.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    lifetime_s: float = _num(1.2, ge=0.001, le=MAX_LIFETIME_S)
+    latency_ms: float = _num(0.0, ge=0.0, le=MAX_LATENCY_MS)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     enabled: bool = True
     priority: float = _num(60.0, ge=0.0)
     engage_m: float = _num(30.0, gt=0.0)
@@ -290,10 +302,10 @@ class DockBehaviorSpec:
 
 @dataclass(frozen=True)
 class KeepInCanalSpec:
-    rate_hz: float = _num(4.0, gt=0.0)
-    lifetime_s: float = _num(0.5, ge=0.001)
-    latency_ms: float = _num(0.0, ge=0.0)
-    phase_ms: float = _num(0.0, ge=0.0)
+    rate_hz: float = _num(4.0, ge=MIN_RATE_HZ, le=MAX_RATE_HZ)
+    lifetime_s: float = _num(0.5, ge=0.001, le=MAX_LIFETIME_S)
+    latency_ms: float = _num(0.0, ge=0.0, le=MAX_LATENCY_MS)
+    phase_ms: float = _num(0.0, ge=0.0, le=MAX_PHASE_MS)
     enabled: bool = True
     margin_m: float = _num(6.0, gt=0.0)
     lookahead_s: float = _num(2.0, ge=0.0)
@@ -368,6 +380,8 @@ def load_scenario(spec: str) -> Scenario:
         res = resources.files(__package__).joinpath("scenarios", f"{spec}.toml")
         return parse_scenario(res.read_text(encoding="utf-8"), source=f"{spec}.toml")
     path = Path(spec)
+    if path.exists() and not path.is_file():
+        raise ConfigError(f"{spec}: not a regular file (a directory, a FIFO or a device?)")
     if not path.is_file():
         names = ", ".join(scenario_names())
         raise ConfigError(
@@ -376,7 +390,12 @@ def load_scenario(spec: str) -> Scenario:
             else f"{spec}: no such scenario file"
         )
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.stat().st_size > MAX_SCENARIO_BYTES:
+            raise ConfigError(
+                f"{spec}: {path.stat().st_size} bytes; a scenario file is at most "
+                f"{MAX_SCENARIO_BYTES} bytes"
+            )
+        text = path.read_text(encoding="utf-8-sig")  # a UTF-8 BOM is accepted
     except (OSError, UnicodeDecodeError) as err:
         raise ConfigError(f"{spec}: cannot read: {err}") from err
     return parse_scenario(text, source=spec)
@@ -385,8 +404,10 @@ def load_scenario(spec: str) -> Scenario:
 def parse_scenario(text: str, *, source: str = "<scenario>") -> Scenario:
     """Validate scenario TOML ``text``; ``source`` names it in error messages (a log's
     recorded scenario text goes through here to re-simulate a run)."""
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise ConfigError(f"{source}: a scenario is at most {MAX_SCENARIO_BYTES} bytes")
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text.removeprefix("\ufeff"))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{source}: invalid TOML: {err}") from err
     try:
@@ -435,6 +456,8 @@ def _value(tp: Any, raw: Any, key: str, bound: Any) -> Any:
         (item,) = typing.get_args(tp)[:1]
         if not isinstance(raw, list):
             raise _BadKeyError(f"{key}: expected an array of tables, got {_tname(raw)}")
+        if len(raw) > MAX_ITEMS:
+            raise _BadKeyError(f"{key}: {len(raw)} entries, at most {MAX_ITEMS}")
         return tuple(_build(item, x, f"{key}[{i}]") for i, x in enumerate(raw))
     if tp is bool:
         if not isinstance(raw, bool):
@@ -447,15 +470,20 @@ def _value(tp: Any, raw: Any, key: str, bound: Any) -> Any:
     if tp is int:
         if isinstance(raw, bool) or not isinstance(raw, int):
             raise _BadKeyError(f"{key}: expected an integer, got {_tname(raw)} {raw!r}")
-        _bounds(float(raw), key, bound)
+        _int_bounds(raw, key, bound)
         return raw
     if tp is float:
         if isinstance(raw, bool) or not isinstance(raw, int | float):
             raise _BadKeyError(f"{key}: expected a number, got {_tname(raw)} {raw!r}")
-        x = float(raw)
+        try:
+            x = float(raw)
+        except OverflowError:
+            raise _BadKeyError(f"{key}: must be within +-{MAX_NUMBER:g}, got {raw:.3g}") from None
         if not math.isfinite(x):
             raise _BadKeyError(f"{key}: must be finite, got {raw!r}")
         _bounds(x, key, bound)
+        if "le" not in bound and not -MAX_NUMBER <= x <= MAX_NUMBER:
+            raise _BadKeyError(f"{key}: must be within +-{MAX_NUMBER:g}, got {x:g}")
         return x
     raise AssertionError(f"schema type {tp!r} not handled")  # pragma: no cover
 
@@ -469,6 +497,14 @@ def _bounds(x: float, key: str, bound: Any) -> None:
         raise _BadKeyError(f"{key}: must be <= {bound['le']:g}, got {x:g}")
 
 
+def _int_bounds(x: int, key: str, bound: Any) -> None:
+    """Integer bounds compared exactly (an int beyond a float's range included)."""
+    if "ge" in bound and not x >= bound["ge"]:
+        raise _BadKeyError(f"{key}: must be >= {bound['ge']:g}, got {x:.6g}")
+    if "le" in bound and not x <= bound["le"]:
+        raise _BadKeyError(f"{key}: must be <= {bound['le']:g}, got {x:.6g}")
+
+
 def _tname(x: Any) -> str:
     return {
         bool: "boolean",
@@ -478,6 +514,28 @@ def _tname(x: Any) -> str:
         list: "array",
         dict: "table",
     }.get(type(x), type(x).__name__)
+
+
+def check_run_length(c: Config, duration_s: float, what: str = "scenario.duration_s") -> None:
+    """Refuse a run length out of bounds or one whose estimated messages exceed
+    ``MAX_MESSAGES`` (:class:`ConfigError` naming ``what``)."""
+    if not 0.0 < duration_s <= MAX_DURATION_S:
+        raise ConfigError(f"{what}: must be in (0, {MAX_DURATION_S:g}] s, got {duration_s:g}")
+    n = estimated_messages(c, duration_s)
+    if n > MAX_MESSAGES:
+        raise ConfigError(
+            f"{what}: {duration_s:g} s at these rates is about {n:.3g} messages, more than "
+            f"{MAX_MESSAGES:.0e}; shorten the run or lower the rates"
+        )
+
+
+def estimated_messages(c: Config, duration_s: float) -> float:
+    """About how many messages a run of ``duration_s`` records: every component at its rate
+    (a behavior's votes on both effectors) and three world messages per snapshot."""
+    rate = sum(getattr(c.sensors, f.name).rate_hz for f in dataclasses.fields(c.sensors))
+    rate += sum(getattr(c.effectors, f.name).rate_hz for f in dataclasses.fields(c.effectors))
+    rate += 2 * sum(getattr(c.behaviors, f.name).rate_hz for f in dataclasses.fields(c.behaviors))
+    return float(duration_s * (rate + 3 * c.scenario.snapshot_hz))
 
 
 def _check(c: Config) -> None:
@@ -537,6 +595,10 @@ def _check(c: Config) -> None:
             jitter = getattr(comp, "jitter_ms", 0.0)
             if jitter >= period_ms:
                 raise _BadKeyError(f"{key}.jitter_ms: must be < the period ({period_ms:g} ms)")
+    try:
+        check_run_length(c, c.scenario.duration_s)
+    except ConfigError as err:
+        raise _BadKeyError(str(err)) from None
     p_max = c.scenario.p_max
     bh = c.behaviors
     prios: list[tuple[str, float]] = [
