@@ -155,7 +155,8 @@ def parse_components(agent: Mapping[str, Any], source: str = "log") -> list[Comp
         def num(key: str, conv: Any, default: Any, c: Mapping[str, Any] = c, w: str = where) -> Any:
             raw = c.get(key, default)
             if raw is None:
-                raw = default
+                raise LogError(f"{w}: {key} is null (write a number; an unbounded side of a "
+                               'range is "-inf" or "inf")')  # fmt: skip
             try:
                 if isinstance(raw, bool):
                     raise TypeError
@@ -197,8 +198,10 @@ def parse_components(agent: Mapping[str, Any], source: str = "log") -> list[Comp
             sensors = c.get("sensors", [])
             if not isinstance(sensors, list):
                 raise LogError(f"{where}: sensors is not a list")
-            out.append(EffectorSpec(name, num("lo", float, -math.inf), num("hi", float, math.inf),
-                                    idle, **sched, trigger=str(trigger),
+            lo, hi = num("lo", float, -math.inf), num("hi", float, math.inf)
+            if not lo <= hi:  # also false for NaN
+                raise LogError(f"{where}: lo {lo} and hi {hi} are not a range (lo <= hi)")
+            out.append(EffectorSpec(name, lo, hi, idle, **sched, trigger=str(trigger),
                                     sensors=tuple(str(x) for x in sensors)))  # fmt: skip
     return out
 
@@ -338,6 +341,19 @@ class RunConfig:
         return max((c.period_ns for c in self.specs), default=0)
 
 
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """One way a log breaks the contract (docs/log-format.md), counted, with its first
+    example: ``check`` is its short name (``vote_priority``, ``chunk_crc``, ...)."""
+
+    check: str
+    count: int
+    example: str
+
+    def __str__(self) -> str:
+        return f"{self.check}: {self.count} x, first: {self.example}"
+
+
 @dataclass
 class RunLog:
     """Everything a log holds, in columns.
@@ -348,6 +364,9 @@ class RunLog:
     also given as the fields ``boat`` and ``movers`` (either fills the other).
     ``recovered`` is true when the file's writer died and only its complete chunks were
     read; ``recovery_note`` then says how much was recovered.
+    ``damage`` names what was skipped because it was damaged (a chunk whose CRC fails,
+    with its topics, time span and message count); ``problems`` lists the ways the log breaks
+    the contract (``bbs doctor``).
     """
 
     config: RunConfig
@@ -363,6 +382,8 @@ class RunLog:
     path: str | None = None
     movers: pl.DataFrame | None = None
     world: dict[str, pl.DataFrame] = field(default_factory=dict)
+    damage: list[str] = field(default_factory=list)
+    problems: list[Problem] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         for name in ("boat", "movers"):

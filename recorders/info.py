@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from bbs_replay.errors import LogError
+from bbs_replay.logcheck import counts
 from bbs_replay.runlog import BehaviorSpec, EffectorSpec, RunConfig, SensorSpec
 from bbs_replay.worlds import DEFAULT_WORLD, get_world, world_of
 
@@ -98,6 +99,7 @@ def summarize_run(path: str | Path) -> dict[str, Any]:
                 return info
             config = config_of(s)
             info.update(_run_part(s, config, info))
+            info.update(_checks(s))
             return info
     finally:
         s.close()
@@ -180,6 +182,17 @@ def _run_part(s: Scan, config: RunConfig, info: dict[str, Any]) -> dict[str, Any
         "components": components,
         "mission": mission_out,
     }
+
+
+def _checks(s: Scan) -> dict[str, Any]:
+    """What ``bbs doctor`` finds, counted: ``problems`` (check to count) and ``damage``."""
+    from .reader import load_scanned
+
+    try:
+        log = load_scanned(s)
+    except LogError as err:
+        return {"problems": {"unreadable": 1}, "damage": [str(err)]}
+    return {"problems": counts(log.problems), "damage": list(log.damage)}
 
 
 def _details(c: SensorSpec | BehaviorSpec | EffectorSpec) -> dict[str, Any]:

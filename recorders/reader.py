@@ -30,11 +30,13 @@ from mcap.opcode import Opcode
 from mcap_protobuf.decoder import DecoderFactory
 
 from bbs_replay.errors import LogError
+from bbs_replay.logcheck import check_log, merge
 from bbs_replay.runlog import (
     EVENT_SCHEMA,
     FORMAT_VERSION,
     OUTPUT_SCHEMA,
     VOTE_SCHEMA,
+    Problem,
     RunConfig,
     RunLog,
 )
@@ -81,6 +83,13 @@ def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = 
         return log
     finally:
         s.close()
+
+
+def load_scanned(s: Scan, *, bulk: bool = True) -> RunLog:
+    """:func:`load` on a file already scanned (the caller closes ``s``)."""
+    config = config_of(s)
+    with corrupt_as_log_error(s.path):
+        return _Loader(s, config, bulk).run()
 
 
 def read_config(path: str | Path) -> tuple[RunConfig, Scan]:
@@ -185,6 +194,30 @@ class _Loader:
             "effector": effectors, "behavior": behaviors_, "out_effector": effectors,
             "winner": behaviors_, "mode": modes,
         }  # fmt: skip
+        self.problems: list[Problem] = []
+        self._mode_names: dict[int, dict[int, str]] = {}
+
+    def problem(self, check: str, count: int, example: str) -> None:
+        if count:
+            self.problems.append(Problem(check, int(count), example))
+
+    def mode_names(self, cid: int) -> dict[int, str]:
+        """The Mode enum's names by number, as the channel's own schema declares them (the
+        contract's when the schema has no such enum); a schema that names a number
+        differently is a ``mode_enum`` problem."""
+        if cid not in self._mode_names:
+            names = dict(MODE_NAMES)
+            desc = self.descriptor(cid)
+            fd = desc.fields_by_name.get("mode") if desc is not None else None
+            if fd is not None and fd.enum_type is not None:
+                names = {v.number: v.name for v in fd.enum_type.values}
+                differ = [k for k, n in names.items() if k in MODE_NAMES and MODE_NAMES[k] != n]
+                if differ:
+                    k = differ[0]
+                    self.problem("mode_enum", 1, f"{self.s.channels[cid].topic}: the schema "
+                                 f"names {k} {names[k]}, the contract {MODE_NAMES[k]}")  # fmt: skip
+            self._mode_names[cid] = names
+        return self._mode_names[cid]
 
     # -- schemas and decoders
     def decoder(self, cid: int) -> Callable[[bytes], Any]:
@@ -388,6 +421,20 @@ class _Loader:
                 ok[rows[eq]] = True
         return np.asarray(ok)
 
+    def _times(
+        self, what: str, own: np.ndarray, log_t: np.ndarray, cast: np.ndarray | None,
+        pub_t: np.ndarray | None, bad: np.ndarray, cid: np.ndarray,
+    ) -> None:
+        """Count the rows (decoded in bulk) whose own time disagrees with the record's."""
+        off = (own != log_t) & ~bad
+        if cast is not None and pub_t is not None:
+            off |= (cast != pub_t) & ~bad
+        if off.any():
+            i = int(np.argmax(off))
+            topic = self.s.channels[int(cid[i])].topic
+            self.problem("arrival_log_time", int(off.sum()), f"{topic}: {what} at "
+                         f"{int(own[i])} ns, log_time {int(log_t[i])}")  # fmt: skip
+
     def _votes(self, batch: Batch) -> None:
         h = self._headers(batch, self.vote_ch)
         if h is None:
@@ -405,6 +452,9 @@ class _Loader:
                 text.get("effector") or self.vote_ch[c][0],
                 text.get("behavior") or self.vote_ch[c][1],
             )
+            if (e, b) != self.vote_ch[c]:
+                self.problem("topic_name", rows.size, f"{self.s.channels[c].topic}: a vote of "
+                             f"{b!r} on {e!r}")  # fmt: skip
             eff_names[rows] = en.code(e)
             beh_names[rows] = bn.code(b)
             known[rows] = True
@@ -423,18 +473,29 @@ class _Loader:
         arr[zero] = h.log(zero)
         zero = np.flatnonzero(cast == 0)
         cast[zero] = h.pub(zero)
+        all_rows = np.arange(cid.size)
+        self._times("vote", arr, h.log(all_rows), cast, h.pub(all_rows), bad, cid)
         self.generic_rows += int(bad.sum())
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
             value[i], prio[i] = msg.value, msg.priority
             life[i], seq[i] = msg.lifetime_ns, msg.seq
-            arr[i] = msg.arrival_ns or int(h.log(np.array([i]))[0])
-            cast[i] = msg.cast_ns or int(h.pub(np.array([i]))[0])
+            log_t, pub_t = int(h.log(np.array([i]))[0]), int(h.pub(np.array([i]))[0])
+            arr[i] = msg.arrival_ns or log_t
+            cast[i] = msg.cast_ns or pub_t
+            if arr[i] != log_t or cast[i] != pub_t:
+                self.problem("arrival_log_time", 1, f"{self.s.channels[c].topic}: arrival_ns "
+                             f"{arr[i]}, log_time {log_t}")  # fmt: skip
             if msg.effector:
                 eff_names[i] = en.code(msg.effector)
             if msg.behavior:
                 beh_names[i] = bn.code(msg.behavior)
+            if (msg.effector or self.vote_ch[c][0], msg.behavior or self.vote_ch[c][1]) != (
+                self.vote_ch[c]
+            ):
+                self.problem("topic_name", 1, f"{self.s.channels[c].topic}: a vote of "
+                             f"{msg.behavior!r} on {msg.effector!r}")  # fmt: skip
         self.votes.append({
             "effector": eff_names, "behavior": beh_names, "arrival_ns": arr, "cast_ns": cast,
             "value": value, "priority": prio, "lifetime_ns": life, "seq": seq,
@@ -458,6 +519,8 @@ class _Loader:
         t = cols["t_ns"].values.astype(np.int64)
         zero = np.flatnonzero(t == 0)
         t[zero] = h.log(zero)
+        all_rows = np.arange(cid.size)
+        self._times("output", t, h.log(all_rows), None, None, bad, cid)
         en = self.names["out_effector"]
         eff_names = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
         wn = self.names["winner"]
@@ -481,15 +544,31 @@ class _Loader:
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
             value[i], mode[i], n_live[i], clamped[i] = msg.value, msg.mode, msg.n_live, msg.clamped
-            t[i] = msg.t_ns or int(h.log(np.array([i]))[0])
+            log_t = int(h.log(np.array([i]))[0])
+            t[i] = msg.t_ns or log_t
+            if t[i] != log_t:
+                self.problem("arrival_log_time", 1, f"{self.s.channels[c].topic}: t_ns {t[i]}, "
+                             f"log_time {log_t}")  # fmt: skip
+            if msg.effector and msg.effector != self.out_ch[c]:
+                self.problem("topic_name", 1, f"{self.s.channels[c].topic}: an output of "
+                             f"{msg.effector!r}")  # fmt: skip
             if msg.effector:
                 eff_names[i] = en.code(msg.effector)
             winner[i] = wn.code(msg.winner or None)
-        if (mode < 0).any() or (mode >= _MODE_COUNT).any():  # numbers this version does not know
-            mn = self.names["mode"]
-            modes = np.array([mn.code(MODE_NAMES.get(k, f"MODE_{k}")) for k in mode.tolist()])
-        else:
+        mn = self.names["mode"]
+        chans = np.unique(cid).tolist()
+        if all(self.mode_names(c) == MODE_NAMES for c in chans) and not (
+            (mode < 0).any() or (mode >= _MODE_COUNT).any()
+        ):
             modes = mode  # the codes of the known modes are their numbers
+        else:  # by the names each channel's own schema declares
+            modes = np.empty(n, dtype=np.int64)
+            for c in chans:
+                rows = np.flatnonzero(cid == c)
+                names = self.mode_names(c)
+                nums, inverse = np.unique(mode[rows], return_inverse=True)
+                codes = np.array([mn.code(names.get(k, f"MODE_{k}")) for k in nums.tolist()])
+                modes[rows] = codes[inverse]
         self.outputs.append({
             "effector": eff_names, "t_ns": t, "value": value, "mode": modes,
             "n_live": n_live, "winner": winner, "clamped": clamped,
@@ -543,7 +622,7 @@ class _Loader:
                 mission = None
         geometry = world_geometry(s)
         recovered = not s.whole
-        return RunLog(
+        log = RunLog(
             config=self.config,
             votes=votes,
             outputs=outputs,
@@ -556,6 +635,8 @@ class _Loader:
             recovery_note=recovery_note(s, self.messages) if recovered else "",
             path=s.path,
         )
+        log.problems = merge(self.problems, check_log(log))
+        return log
 
 
 def _empty_column(n: int, like: wire.Column | None) -> wire.Column:

@@ -77,6 +77,7 @@ def _register() -> None:
     from . import (  # noqa: F401
         cmd_cat,
         cmd_demo,
+        cmd_doctor,
         cmd_export,
         cmd_filter,
         cmd_import,

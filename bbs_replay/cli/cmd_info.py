@@ -10,7 +10,7 @@ from typing import Any
 import click
 
 from . import main
-from .output import dump_json, emit_text, format_option, output_option, text_table
+from .output import dump_json, emit_text, format_option, output_option, printable, text_table
 
 
 def _fmt_rate(r: float | None) -> str:
@@ -70,6 +70,10 @@ def render_metadata(path: str, records: dict[str, dict[str, str]]) -> str:
 
 
 def render_text(info: dict[str, Any]) -> str:
+    return "\n".join(printable(line) for line in _render_text(info).split("\n"))
+
+
+def _render_text(info: dict[str, Any]) -> str:
     lines = []
     state = "RECOVERED (the writer died)" if info["recovered"] else "whole"
     if info["kind"] == "bbs":
@@ -96,6 +100,12 @@ def render_text(info: dict[str, Any]) -> str:
         if info["scenario"]:
             lines.append(f"scenario: {info['scenario']}")
         lines.append(f"mission: {_mission_line(info['mission'])}")
+        probs = info["problems"]
+        lines.append(
+            "contract: " + (", ".join(f"{k} {v}" for k, v in probs.items()) +
+                            f" (bbs doctor {info['path']})" if probs else "kept (no problems)")
+        )  # fmt: skip
+        lines += [f"damage: {d}" for d in info["damage"]]
         c = info["counts"]
         lines.append(
             f"counts: {c['votes']:,} votes, {c['outputs']:,} outputs, {c['readings']:,} "
@@ -155,4 +165,5 @@ def info_cmd(log: Path, show_metadata: bool, fmt: str, output: Path | None) -> N
     else:
         emit_text(render_text(info), output)
     if info["recovered"]:
-        click.echo(f"note: {log} is a recovered log: {info['recovery_note']}", err=True)
+        click.echo(printable(f"note: {log} is a recovered log: {info['recovery_note']}"),
+                   err=True)  # fmt: skip

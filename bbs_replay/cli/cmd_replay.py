@@ -22,6 +22,7 @@ from .output import (
     output_option,
     text_table,
     warn,
+    warn_log,
     write_table,
 )
 from .params import (
@@ -139,9 +140,13 @@ def replay_cmd(
     if series_path is not None:
         _write_series(pl.concat(frames, how="vertical") if frames else pl.DataFrame(),
                       series_path)  # fmt: skip
-    if log.recovered:
-        warn(f"{log_path}: {log.recovery_note}")
+    warn_log(log_path, log)
+    if not rows:
+        warn(f"{log_path}: no effector to replay: nothing to compare")
     for r in rows:
+        if not r["ticks"]:
+            warn(f"{log_path}: effector {r['effector']!r} has no live outputs in the log: "
+                 "nothing to compare (its row has no differences, not zero ones)")  # fmt: skip
         if r["errors"]:
             warn(
                 f"policy {r['policy']!r} failed on {r['errors']} tick(s) of "
@@ -234,6 +239,10 @@ def replay_table(rows: list[dict[str, Any]]) -> str:
     for r in rows:
         first = r["first_divergence_ns"]
         m = r["modes"]
+        if not r["ticks"]:
+            table.append([r["effector"], r["policy"], "0", "-", "-", "-", "-", "-",
+                          "nothing to compare"])  # fmt: skip
+            continue
         table.append([
             r["effector"], r["policy"], str(r["ticks"]), f"{r['max_abs_diff']:.3f}",
             f"{r['mean_abs_diff']:.3f}", f"{r['rms_diff']:.3f}",

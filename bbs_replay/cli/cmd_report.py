@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from . import main
-from .output import dump_json, emit_text, format_option, output_option, warn, write_table
+from .output import dump_json, emit_text, format_option, output_option, warn, warn_log, write_table
 from .params import trust_option, window_options
 
 
@@ -101,8 +101,7 @@ def report_cmd(
     )
     rep = data.report
     rep["log"] = str(log_path)
-    if log.recovered:
-        warn(f"{log_path}: {log.recovery_note}")
+    warn_log(log_path, log)
     for e in rep["policy_errors"]:
         warn(
             f"policy {e['policy']!r} failed on {e['errors']} of {e['ticks']} tick(s) "

@@ -9,7 +9,7 @@ import click
 
 from ..errors import BBSError
 from . import main
-from .output import check_parent, warn
+from .output import check_parent, warn_log
 from .params import resolve_window, window_options
 
 
@@ -55,8 +55,7 @@ def view_cmd(
     t0 = time.perf_counter()
     log = load(log_path)
     t_load = time.perf_counter() - t0
-    if log.recovered:
-        warn(f"{log_path}: {log.recovery_note}")
+    warn_log(log_path, log)
     t0 = time.perf_counter()
     window = resolve_window(log, start, end)
     paths = write_rrd(log, out, policies=policies, spawn=spawn, window=window)

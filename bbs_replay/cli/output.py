@@ -38,6 +38,25 @@ def warn(message: str) -> None:
     click.echo("warning: " + printable(message), err=True)
 
 
+def warn_log(path: object, log: Any) -> None:
+    """The warnings a command that reads a log owes its user: recovered, damaged, or
+    breaking the contract (one line each; ``bbs doctor`` has the details)."""
+    if log.recovered:
+        warn(f"{path}: {log.recovery_note}")
+    for note in log.damage:
+        warn(f"{path}: {note}")
+    shown = [p for p in log.problems if p.check not in _DAMAGE_CHECKS]
+    for p in shown[:8]:
+        warn(f"{path}: breaks the log contract: {p} (bbs doctor has the list)")
+    if len(shown) > 8:
+        warn(f"{path}: {len(shown) - 8} more contract problems (bbs doctor {path})")
+
+
+# problems that ``log.damage`` or the recovery note already states
+_DAMAGE_CHECKS = frozenset({"chunk_crc", "chunk_damaged", "chunk_duplicate", "message_index",
+                            "summary", "data_crc", "unreadable", "recovered"})  # fmt: skip
+
+
 def format_option(choices: Sequence[str] = FORMATS_TABLE) -> Callable[[Any], Any]:
     return click.option(
         "--format",

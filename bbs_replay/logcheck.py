@@ -1,0 +1,161 @@
+"""The contract a log keeps (design §2-3, docs/log-format.md), checked on its columns.
+
+:func:`check_log` returns one :class:`~bbs_replay.runlog.Problem` per kind of break, counted,
+with its first example. The reader adds what only the file shows (a ``log_time`` that
+disagrees with ``arrival_ns``, an enum the schema names differently, damaged chunks), and
+``bbs doctor`` prints them all. Checks on columns are vectorized: they cost a few
+milliseconds per million votes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import polars as pl
+
+from .fusion import NAME_RE
+from .runlog import Problem, RunLog
+from .timeutil import MAX_NS
+
+MODES = ("FUSED", "OVERRIDE", "FALLBACK", "IDLE")
+
+#: every check, with what it means (``bbs doctor`` and docs/log-format.md)
+CHECKS: dict[str, str] = {
+    "vote_value": "a vote's value is not finite",
+    "vote_priority": "a vote's priority is outside [0, p_max] (p_max from bbs.run)",
+    "vote_lifetime": "a vote's lifetime_ns is <= 0 or beyond 2**62",
+    "vote_seq": "seq is not strictly increasing in arrival order (a duplicate or a decrease)",
+    "vote_times": "a vote arrives before it was cast (arrival_ns < cast_ns)",
+    "output_mode": "an output's mode is not FUSED, OVERRIDE, FALLBACK or IDLE",
+    "output_value": "an output's value is not finite, or outside the effector's [lo, hi]",
+    "output_n_live": "an output's n_live is negative",
+    "name": "a component name does not match [a-z][a-z0-9_]*",
+    "p_max": "the agent JSON's p_max disagrees with bbs.run's (bbs.run's is used)",
+    "effector_idle": "an effector in the agent JSON has no idle rule (hold(0) is used)",
+    "effector_unknown": "an effector has votes or outputs but is not in the agent JSON "
+    "(replay and report skip it)",
+    "behavior_unknown": "a behavior has votes but is not in the agent JSON",
+    "no_outputs": "an effector has votes but no outputs: a replay has nothing to compare",
+    "arrival_log_time": "a message's own time (arrival_ns, t_ns) disagrees with its log_time",
+    "mode_enum": "the schema's Mode enum names a number differently from the contract",
+    "topic_name": "a message names another effector or behavior than its topic",
+    "chunk_crc": "a chunk's CRC does not match: the chunk is skipped",
+    "chunk_damaged": "a chunk cannot be read (bad compression, bad records): it is skipped",
+    "chunk_duplicate": "a chunk repeats an earlier one: the copy is skipped",
+    "message_index": "a message index disagrees with its chunk: the chunk is walked instead",
+    "summary": "the summary section disagrees with the data (its CRC or chunk indexes)",
+    "data_crc": "the data section's CRC does not match",
+    "unreadable": "bytes that are no record were skipped",
+    "recovered": "the file has no valid summary and footer: only complete chunks were read",
+}
+
+
+def _first(mask: np.ndarray) -> int:
+    return int(np.argmax(mask))
+
+
+def check_log(log: RunLog) -> list[Problem]:
+    """The contract's breaks in ``log``'s columns and configuration."""
+    out: list[Problem] = []
+
+    def add(check: str, count: int, example: str) -> None:
+        if count:
+            out.append(Problem(check, int(count), example))
+
+    cfg = log.config
+    p_max = cfg.p_max
+    v = log.votes
+    if v.height:
+        value = v["value"].to_numpy()
+        prio = v["priority"].to_numpy()
+        life = v["lifetime_ns"].to_numpy()
+        seq = v["seq"].to_numpy()
+        arr = v["arrival_ns"].to_numpy()
+        cast = v["cast_ns"].to_numpy()
+
+        def where(i: int) -> str:
+            return (f"vote of {v['behavior'][i]!r} on {v['effector'][i]!r} at "
+                    f"arrival_ns={int(arr[i])}")  # fmt: skip
+
+        bad = ~np.isfinite(value)
+        add("vote_value", bad.sum(), f"{where(_first(bad))}: value {value[_first(bad)]}")
+        bad = ~((prio >= 0.0) & (prio <= p_max))
+        add("vote_priority", bad.sum(),
+            f"{where(_first(bad))}: priority {prio[_first(bad)]} (p_max {p_max:g})")  # fmt: skip
+        bad = (life <= 0) | (life > MAX_NS)
+        add("vote_lifetime", bad.sum(), f"{where(_first(bad))}: lifetime_ns {life[_first(bad)]}")
+        if seq.size > 1:
+            bad = np.diff(seq) <= 0
+            i = _first(bad) + 1
+            add("vote_seq", bad.sum(),
+                f"{where(i)}: seq {int(seq[i])} after seq {int(seq[i - 1])}")  # fmt: skip
+        bad = arr < cast
+        add("vote_times", bad.sum(), f"{where(_first(bad))}: cast_ns {int(cast[_first(bad)])}")
+    o = log.outputs
+    effectors = cfg.effectors
+    if o.height:
+        modes = o["mode"]
+        bad_m = ~modes.is_in(list(MODES)).to_numpy()
+        i = _first(bad_m)
+        add("output_mode", bad_m.sum(),
+            f"output of {o['effector'][i]!r} at t_ns={o['t_ns'][i]}: mode {modes[i]}")  # fmt: skip
+        value = o["value"].to_numpy()
+        lo = o["effector"].replace_strict(
+            {e: s.lo for e, s in effectors.items()}, default=-math.inf, return_dtype=pl.Float64
+        ).to_numpy()
+        hi = o["effector"].replace_strict(
+            {e: s.hi for e, s in effectors.items()}, default=math.inf, return_dtype=pl.Float64
+        ).to_numpy()
+        bad = ~(np.isfinite(value) & (value >= lo) & (value <= hi))
+        i = _first(bad)
+        add("output_value", bad.sum(),
+            f"output of {o['effector'][i]!r} at t_ns={o['t_ns'][i]}: value {value[i]} "
+            f"(range [{lo[i]:g}, {hi[i]:g}])")  # fmt: skip
+        n_live = o["n_live"].to_numpy()
+        bad = n_live < 0
+        add("output_n_live", bad.sum(), f"n_live {n_live[_first(bad)]}")
+    # names, p_max, idle, unknown components
+    voted_e = set(v["effector"].unique().to_list()) if v.height else set()
+    voted_b = set(v["behavior"].unique().to_list()) if v.height else set()
+    out_e = set(o["effector"].unique().to_list()) if o.height else set()
+    names = {*voted_e, *voted_b, *out_e, *log.readings, *(c.name for c in cfg.specs)}
+    bad_names = sorted(n for n in names if not (isinstance(n, str) and NAME_RE.match(n)))
+    add("name", len(bad_names), repr(bad_names[0]) if bad_names else "")
+    agent_p_max = cfg.agent.get("p_max")
+    if agent_p_max is not None:
+        try:
+            differs = float(agent_p_max) != p_max
+        except (TypeError, ValueError):
+            differs = True
+        add("p_max", int(differs), f"agent JSON p_max {agent_p_max!r}, bbs.run p_max {p_max:g}")
+    comps = cfg.agent.get("components")
+    no_idle = [str(c.get("name")) for c in comps or () if isinstance(c, Mapping)
+               and c.get("kind") == "effector" and "idle" not in c]  # fmt: skip
+    add("effector_idle", len(no_idle), f"effector {no_idle[0]!r}" if no_idle else "")
+    unknown = sorted((voted_e | out_e) - set(effectors))
+    add("effector_unknown", len(unknown), f"effector {unknown[0]!r}" if unknown else "")
+    unknown = sorted(voted_b - set(cfg.behaviors))
+    add("behavior_unknown", len(unknown), f"behavior {unknown[0]!r}" if unknown else "")
+    silent = sorted(voted_e - out_e)
+    add("no_outputs", len(silent),
+        f"effector {silent[0]!r} has votes and no outputs" if silent else "")  # fmt: skip
+    return out
+
+
+def merge(*groups: list[Problem]) -> list[Problem]:
+    """Problems of the same check added up (the first example kept), in CHECKS order."""
+    by: dict[str, Problem] = {}
+    for group in groups:
+        for p in group:
+            old = by.get(p.check)
+            by[p.check] = p if old is None else Problem(p.check, old.count + p.count, old.example)
+    order = {k: i for i, k in enumerate(CHECKS)}
+    return sorted(by.values(), key=lambda p: order.get(p.check, len(order)))
+
+
+def counts(problems: list[Problem]) -> dict[str, Any]:
+    """``{check: count}``, for ``bbs info``'s JSON."""
+    return {p.check: p.count for p in problems}
