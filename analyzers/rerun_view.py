@@ -147,15 +147,25 @@ def write_rrd(
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
     bp = blueprint(log, policies)
-    rec.save(str(path), default_blueprint=bp)
+    memory = None
     if spawn:
+        rec.save(str(path), default_blueprint=bp)
         rec.spawn(default_blueprint=bp, connect=False)
+    else:
+        # recorded in memory and written here, so that a full disk is an OSError naming the
+        # file (Rerun's own file writer thread can block on it, or fail in the background)
+        memory = rec.memory_recording()
+        rec.send_blueprint(bp, make_active=True, make_default=True)
     paths: list[str] = []
     _map(rec, log, paths)
     _effectors(rec, log, replays, paths)
     _behaviors(rec, log, paths)
     _sensors(rec, log, paths)
     rec.flush()
+    if memory is not None:
+        data = memory.drain_as_bytes()
+        with open(path, "wb") as f:
+            f.write(data)
     rec.disconnect()
     return paths
 

@@ -15,3 +15,7 @@ def main() -> None:
     except KeyboardInterrupt:
         sys.stderr.write("\nbbs: interrupted\n")
         sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -17,6 +17,8 @@ the mission metrics, written at the end). See ``docs/log-format.md``.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import struct
 from collections.abc import Mapping
 from pathlib import Path
@@ -25,7 +27,7 @@ from typing import IO, Any
 
 from mcap.opcode import Opcode
 
-from bbs_replay.errors import ConfigError, LogError
+from bbs_replay.errors import ConfigError, LogError, WriteError
 from bbs_replay.layout import string_field
 from bbs_replay.records import EffectorOutput, Event, Reading
 from bbs_replay.runlog import RunConfig, SensorSpec, parse_components, strict_json
@@ -67,6 +69,29 @@ def _output_struct(winner: bytes, eff: bytes) -> struct.Struct:
         f"<{MESSAGE_HEADER_FORMAT}{_OUT_HEAD.fmt}{len(winner)}s{_OUT_CLAMPED.fmt}"
         f"{len(eff)}s{_OUT_T.fmt}"
     )
+
+
+class _Guarded:
+    """The recorder's stream: a write error (a full disk) becomes a :class:`WriteError`
+    naming the file, and is remembered so that ``finish`` only closes what it can."""
+
+    def __init__(self, stream: IO[bytes], name: str) -> None:
+        self.stream, self.name = stream, name
+        self.failed: WriteError | None = None
+
+    def write(self, data: bytes) -> int:
+        try:
+            return self.stream.write(data)
+        except OSError as err:
+            self.failed = WriteError(self.name, err)
+            raise self.failed from err
+
+    def flush(self) -> None:
+        try:
+            self.stream.flush()
+        except OSError as err:
+            self.failed = WriteError(self.name, err)
+            raise self.failed from err
 
 
 class McapRecorder(BaseSink):
@@ -124,6 +149,8 @@ class McapRecorder(BaseSink):
         self.last_t_ns = 0
         self.start_ns: int | None = None
         self.summary: RunSummary | None = None
+        self._entity_ids: dict[str, bytes] = {}
+        self._guard = _Guarded(io.BytesIO(), "")
 
     # -- context manager
     def __enter__(self) -> McapRecorder:
@@ -167,12 +194,18 @@ class McapRecorder(BaseSink):
         self._schemas = SchemaSet(sensors, self.world_codec.proto_files)
         self._world_enc = self.world_codec.encoder(self._schemas.message_class)
         if isinstance(self.path, str | Path):
-            self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
+            try:
+                self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
+            except OSError as err:
+                raise WriteError(self.path, err) from err
             self._owns_stream = True
         else:
             self._stream = self.path
+        name = str(self.path) if isinstance(self.path, str | Path) else str(
+            getattr(self.path, "name", "<stream>"))  # fmt: skip
+        self._guard = _Guarded(self._stream, name)
         self._w = ChunkedWriter(
-            self._stream,
+            self._guard,  # type: ignore[arg-type]
             compression=self.compression,
             chunk_size=self.chunk_size,
             flush_interval_s=self.flush_interval_s,
@@ -306,6 +339,9 @@ class McapRecorder(BaseSink):
             return
         self.finished = True
         self.summary = summary
+        if self._guard.failed is not None:  # the disk is full: keep what is on it
+            self._close_after_failure()
+            return
         try:
             self._w.add_metadata(
                 "bbs.summary",
@@ -324,8 +360,20 @@ class McapRecorder(BaseSink):
                 },
             )
             self._w.finish()
+        except WriteError:
+            self._close_after_failure()
+            raise
         finally:
-            if self._owns_stream and self._stream is not None:
+            if self._owns_stream and self._stream is not None and not self._stream.closed:
+                self._stream.close()
+
+    def _close_after_failure(self) -> None:
+        """After a write error: flush and close what can be, never raise again. The file
+        holds the chunks completed before the error (``bbs recover`` makes it whole)."""
+        if self._owns_stream and self._stream is not None:
+            with contextlib.suppress(OSError):
+                self._stream.flush()
+            with contextlib.suppress(OSError):
                 self._stream.close()
 
 

@@ -100,13 +100,14 @@ def test_a_fifo_is_not_called_empty(tmp_path: Path) -> None:
         (["replay", str(LOG), "--add-latency", "100000s"], "latency must be in [0, 1 day]"),
         (["replay", str(LOG), "--scale-priority", "x=1e400"], "is not finite"),
         (["replay", str(LOG), "--p-max", "inf"], "--p-max: must be a finite number"),
-        (["report", str(LOG), "--start", "1e30"], "--start: '1e30' is too long"),
-        (["record", "-o", "x.mcap", "--duration", "1e300"], "--duration: must be in (0, 86400]"),
+        (["report", str(LOG), "--start", "1e30"], "'1e30' is too long"),
+        (["record", "-o", "x.mcap", "--duration", "1e300"], "'1e300' is not finite"),
+        (["record", "-o", "x.mcap", "--duration", "100000"], "--duration: must be in (0, 86400]"),
         (["record", "-o", "x.mcap", "--duration", "80000"], "--duration: 80000 s at these rates"),
         (["record", "-o", "x.mcap", "--seed", str(10**20)], "is not in the range"),
     ],
     ids=["scale-lifetime", "add-latency-1e30", "bad-unit", "add-latency-day", "scale-priority",
-         "p-max", "start", "duration", "budget", "seed"],
+         "p-max", "start", "duration-inf", "duration", "budget", "seed"],
 )  # fmt: skip
 def test_command_line_numbers_out_of_bounds_are_one_line(
     tmp_path: Path, args: list[str], word: str, monkeypatch: pytest.MonkeyPatch

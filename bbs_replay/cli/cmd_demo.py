@@ -14,7 +14,7 @@ from ..replay import OPEN_LOOP_NOTE, WhatIf
 from ..timeutil import to_seconds
 from . import main
 from .missions import MISSION_HEADER, mission_row
-from .output import text_table
+from .output import text_table, write_rrd_file
 
 OVERLAY = ("plain_mean", "priority_wta", "consume_once")
 
@@ -112,7 +112,7 @@ def _rest(
     click.echo(render(build_report(log)).rstrip())
 
     click.secho("\n5. pictures", bold=True)
-    paths = write_rrd(log, rrd_path, policies=OVERLAY)
+    paths = write_rrd_file(rrd_path, lambda: write_rrd(log, rrd_path, policies=OVERLAY))
     click.echo(f"   {len(paths)} entities: the canal map, votes and outputs per effector, with")
     click.echo(f"   the outputs re-fused under {', '.join(OVERLAY)} overlaid")
     click.echo(f"   -> {rrd_path}")

@@ -10,7 +10,7 @@ import click
 
 from ..logcheck import CHECKS
 from . import main
-from .output import dump_json, format_option, output_option, printable, text_table
+from .output import dump_json, format_option, output_option, printable, text_table, write_text
 
 
 def doctor(path: Path) -> dict[str, Any]:
@@ -69,6 +69,6 @@ def doctor_cmd(log_path: Path, fmt: str, output: Path | None) -> None:
         if output is None:
             click.echo(text, nl=False)
         else:
-            output.write_text(text)
+            write_text(output, text)
     if not rep["ok"]:
         raise SystemExit(1)

@@ -9,6 +9,7 @@ from typing import Any
 
 import click
 
+from ..errors import WriteError
 from ..sinks import RunSummary
 from ..stop import StopFlag
 from ..timeutil import NS_PER_S
@@ -99,6 +100,11 @@ def record_cmd(
                 )  # fmt: skip
             else:
                 summary = run_recorded(setup, rec, duration_ns, progress, stop=flag)
+        except WriteError as err:
+            raise WriteError(output, OSError(
+                f"{err.cause}; the log holds the chunks completed before the error "
+                f"(bbs recover {output} -o FIXED.mcap makes a whole file of them)"
+            )) from err  # fmt: skip
         except KeyboardInterrupt as err:  # a second signal: the file is finished all the same
             exit_interrupted(rec, output, stop_status(flag, err))
         if flag.is_set():

@@ -23,6 +23,7 @@ from .output import (
     text_table,
     warn,
     warn_log,
+    write_frame,
     write_table,
 )
 from .params import (
@@ -179,10 +180,8 @@ def replay_cmd(
 
 def _write_series(df: pl.DataFrame, path: Path) -> None:
     check_parent(path, "--series")
-    if path.suffix == ".parquet":
-        df.write_parquet(path)
-    elif path.suffix == ".csv":
-        df.write_csv(path)
+    if path.suffix in (".parquet", ".csv"):
+        write_frame(df, path.suffix[1:], path)
     else:
         raise BBSError(f"--series {path}: the file name must end in .csv or .parquet")
 

@@ -9,7 +9,7 @@ import click
 
 from ..errors import BBSError
 from . import main
-from .output import check_parent, warn_log
+from .output import check_parent, warn_log, write_rrd_file
 from .params import resolve_window, window_options
 
 
@@ -58,7 +58,9 @@ def view_cmd(
     warn_log(log_path, log)
     t0 = time.perf_counter()
     window = resolve_window(log, start, end)
-    paths = write_rrd(log, out, policies=policies, spawn=spawn, window=window)
+    paths = write_rrd_file(
+        out, lambda: write_rrd(log, out, policies=policies, spawn=spawn, window=window)
+    )
     t_write = time.perf_counter() - t0
     click.echo(f"wrote {out} ({len(paths)} entities; load {t_load:.2f} s, write {t_write:.2f} s)")
     click.echo(f"layout: {describe_layout(log)}")

@@ -16,7 +16,7 @@ from typing import Any, BinaryIO
 
 import click
 
-from ..errors import BBSError
+from ..errors import BBSError, WriteError
 
 FORMATS_TABLE = ("text", "json", "csv", "parquet")
 
@@ -136,7 +136,7 @@ def emit_text(text: str, output: Path | None) -> None:
         return
     assert output is not None
     check_parent(output, "-o")
-    output.write_text(text)
+    write_text(output, text)
 
 
 def _clean(obj: Any) -> Any:
@@ -148,6 +148,32 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, list | tuple):
         return [_clean(v) for v in obj]
     return obj
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path``; a full disk or another write error is a
+    :class:`WriteError` naming the file and the cause."""
+    try:
+        path.write_text(text)
+    except OSError as err:
+        raise WriteError(path, err) from err
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` (a :class:`WriteError` naming the file on failure)."""
+    try:
+        path.write_bytes(data)
+    except OSError as err:
+        raise WriteError(path, err) from err
+
+
+def write_rrd_file(path: Path, write: Callable[[], Any]) -> Any:
+    """Run ``write`` (which writes the Rerun recording ``path``); a write error there (a full
+    disk) is a :class:`WriteError` naming the file."""
+    try:
+        return write()
+    except (OSError, RuntimeError) as err:
+        raise WriteError(path, err) from err
 
 
 def json_text(obj: Any, indent: int | None = 2) -> str:
@@ -172,10 +198,10 @@ def write_frame(df: Any, fmt: str, output: Path | None) -> None:
     if output is not None:
         check_parent(output, "-o")
     if fmt == "csv":
-        if is_stdout(output):
+        if output is None or is_stdout(output):
             click.echo(df.write_csv(), nl=False)
         else:
-            df.write_csv(output)
+            write_bytes(output, df.write_csv().encode())
     elif fmt == "parquet":
         if output is None:
             raise BBSError("--format parquet needs -o FILE (or -o - for standard output)")
@@ -187,8 +213,10 @@ def write_frame(df: Any, fmt: str, output: Path | None) -> None:
             df.write_parquet(buf)
             stream.write(buf.getvalue())
             stream.flush()
-        else:
-            df.write_parquet(output)
+        else:  # encoded in memory: polars' own file errors do not always say why
+            buf = io.BytesIO()
+            df.write_parquet(buf)
+            write_bytes(output, buf.getvalue())
     else:
         raise BBSError(f"format {fmt!r} is not a table format")
 
