@@ -347,6 +347,7 @@ def test_dash_is_standard_output(sim_log: Path) -> None:
 #: arguments that make each command with a --format run (a new command must be added here)
 FORMAT_ARGS: dict[str, list[str]] = {
     "info": ["{log}"],
+    "doctor": ["{log}"],
     "cat": ["{log}", "--end", "1s"],
     "replay": ["{log}"],
     "report": ["{log}", "--no-shapley"],

@@ -10,7 +10,7 @@ import click
 
 from ..logcheck import CHECKS
 from . import main
-from .output import dump_json, format_option, output_option, printable, text_table, write_text
+from .output import dump_json, emit_text, format_option, output_option, printable, text_table
 
 
 def doctor(path: Path) -> dict[str, Any]:
@@ -65,10 +65,6 @@ def doctor_cmd(log_path: Path, fmt: str, output: Path | None) -> None:
             lines += [f"{p['check']}: {p['meaning']}" for p in rep["problems"]]
         else:
             lines.append("the log keeps the contract")
-        text = "\n".join(printable(line) for line in lines) + "\n"
-        if output is None:
-            click.echo(text, nl=False)
-        else:
-            write_text(output, text)
+        emit_text("\n".join(printable(line) for line in lines) + "\n", output)
     if not rep["ok"]:
         raise SystemExit(1)
