@@ -72,9 +72,10 @@ def _summarize(s: Scan) -> dict[str, Any]:
     return {
         "path": s.path,
         "kind": "bbs" if "bbs.run" in s.metadata else "mcap",
-        "whole": s.whole,
-        "recovered": not s.whole,
-        "recovery_note": "" if s.whole else recovery_note(s, total),
+        "whole": not s.truncated and not s.damage,
+        "recovered": s.truncated,
+        "recovery_note": recovery_note(s, total) if s.truncated else "",
+        "damage": [d.note for d in s.damage],
         "messages": total,
         "chunks": len(s.chunks),
         "compression": compressions,

@@ -130,12 +130,14 @@ class ChunkedWriter:
         self._next_check = -(2**62)
         self._rb = RecordBuilder()
         self._pos = 0
+        self._crc = 0  # of the data section, for DataEnd (crc32 runs at GB/s)
         self.finished = False
 
     # -- records outside chunks
     def _write(self, data: bytes) -> None:
         self._stream.write(data)
         self._pos += len(data)
+        self._crc = zlib.crc32(data, self._crc)
 
     def _emit(self, record: Any) -> int:
         """Write one top-level record; return its offset."""
@@ -279,7 +281,7 @@ class ChunkedWriter:
         # Schemas/channels registered after the last message stay in the buffer: they are
         # written in the summary only.
         self._buf = bytearray()
-        self._emit(DataEnd(data_section_crc=0))
+        self._emit(DataEnd(data_section_crc=self._crc))  # all bytes before the DataEnd record
         summary_start = self._pos
         rb = RecordBuilder()
         offsets: list[SummaryOffset] = []

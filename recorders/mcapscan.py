@@ -6,6 +6,16 @@ recovers the complete chunks of a file whose writer died (design §3). :func:`it
 then decompresses chunks in batches and gives, per channel, the offsets and log times of its
 messages in one numpy buffer: from the message index records when the file has them (parsed
 with numpy, never message by message), else by walking the chunk's records.
+
+**Every byte checked** (docs/log-format.md, "Integrity"). The footer's summary CRC and the
+chunk indexes are checked against the chunks before the summary is used (a summary that fails
+is set aside and the data section walked); the data section's CRC, when the writer wrote one,
+is checked in one pass (crc32 runs at GB/s) and then vouches for every chunk and index; without
+it each chunk's own CRC is checked when it is decompressed. Message indexes are checked against
+their chunk (a failing one is set aside and the chunk walked). A damaged chunk is skipped and
+named in :attr:`Scan.damage`, the rest is read; a walk that meets bytes that are no record
+searches forward for the next chunk whose CRC holds, so damage in the middle loses only the
+damaged part; a chunk that repeats an earlier one is skipped.
 """
 
 from __future__ import annotations
@@ -15,6 +25,7 @@ import io
 import mmap
 import os
 import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +69,20 @@ class ChunkRef:
     records_offset: int
     records_length: int
     message_index: dict[int, int] | None = None  # channel id -> file offset
+    crc: int = 0  # of the uncompressed records (0: none written)
+    start_time: int = 0
+    end_time: int = 0
+    bad: str | None = None  # why it is damaged (then it is skipped), once known
+    checked: bool = False  # its records were decompressed and checked
+
+
+@dataclass(frozen=True)
+class Damage:
+    """One damaged part of a file, skipped: ``check`` is the problem's name
+    (docs/log-format.md, "What bbs doctor checks"), ``note`` says what was lost."""
+
+    check: str
+    note: str
 
 
 @dataclass
@@ -75,6 +100,13 @@ class Scan:
     loose: list[tuple[int, int]] = field(default_factory=list)  # unchunked messages: offset, len
     walked: bool = False  # channels came from walking the chunks
     data: Any = None  # the file's bytes (mmap)
+    truncated: bool = False  # the file ends before its footer: a recovered file
+    verified: bool = False  # the data section's CRC holds: every chunk and index is as written
+    damage: list[Damage] = field(default_factory=list)
+    _seen: dict[tuple[int, ...], int] = field(default_factory=dict)  # chunk key -> index
+
+    def damaged(self, check: str, note: str) -> None:
+        self.damage.append(Damage(check, f"{note}"))
 
     def close(self) -> None:
         if isinstance(self.data, mmap.mmap):
@@ -118,11 +150,22 @@ def scan(path: str | Path) -> Scan:
     try:
         with corrupt_as_log_error(path):
             if not _read_summary(s):
+                _reset(s)
                 _walk(s)
     except BaseException:
         s.close()
         raise
     return s
+
+
+def _reset(s: Scan) -> None:
+    """Forget what a summary that did not hold said (its damage note stays)."""
+    s.schemas.clear()
+    s.channels.clear()
+    s.metadata.clear()
+    s.chunks.clear()
+    s.statistics = None
+    s._seen.clear()
 
 
 @contextlib.contextmanager
@@ -153,8 +196,14 @@ def _schema_or_channel(s: Scan, opcode: int, body: memoryview) -> bool:
     return True
 
 
+class _BadError(Exception):
+    """A record or a summary that does not hold; the message says why."""
+
+
 def _read_summary(s: Scan) -> bool:
-    """Use the footer and summary section; False if the file has none (or a broken one)."""
+    """Use the footer and summary section; False if the file has none, or one that does not
+    hold (its CRC, a record that does not parse, a chunk index that disagrees with its chunk:
+    then a ``summary`` damage note, and the caller walks the data section)."""
     d = s.data
     if s.size < 2 * len(MAGIC) + FOOTER_SIZE or d[s.size - len(MAGIC) : s.size] != MAGIC:
         return False
@@ -162,14 +211,33 @@ def _read_summary(s: Scan) -> bool:
     opcode, length = _HDR.unpack_from(d, fpos)
     if opcode != Opcode.FOOTER or length != FOOTER_BODY.size:
         return False
-    summary_start, _offsets_start, _crc = FOOTER_BODY.unpack_from(d, fpos + RECORD_HEADER_SIZE)
-    if summary_start == 0 or summary_start >= fpos:
+    summary_start, _offsets_start, crc = FOOTER_BODY.unpack_from(d, fpos + RECORD_HEADER_SIZE)
+    if summary_start == 0:
         return False
+    try:
+        if not len(MAGIC) < summary_start <= fpos:
+            raise _BadError(f"the footer's summary start {summary_start} is outside the file")
+        if crc and zlib.crc32(d[summary_start : fpos + FOOTER_SIZE - 4]) != crc:
+            raise _BadError("its CRC does not match")
+        _summary_records(s, summary_start, fpos)
+    except _UnchunkedError:
+        return False
+    except (_BadError, ValueError, struct.error, EOFError, UnicodeDecodeError) as err:
+        s.damaged("summary", f"the summary section is damaged ({err}); the data section was "
+                  "walked instead")  # fmt: skip
+        return False
+    return True
+
+
+def _summary_records(s: Scan, summary_start: int, fpos: int) -> None:
+    d = s.data
     pos = summary_start
     chunk_indexes: list[ChunkIndex] = []
     meta_indexes: list[MetadataIndex] = []
     while pos < fpos:
         opcode, length = _HDR.unpack_from(d, pos)
+        if pos + RECORD_HEADER_SIZE + length > fpos:
+            raise _BadError(f"a record at byte {pos} runs past the footer")
         body = memoryview(d)[pos + RECORD_HEADER_SIZE : pos + RECORD_HEADER_SIZE + length]
         if _schema_or_channel(s, opcode, body):
             pass
@@ -182,92 +250,289 @@ def _read_summary(s: Scan) -> bool:
         body.release()
         pos += RECORD_HEADER_SIZE + length
     if not chunk_indexes and (s.statistics is None or s.statistics.message_count > 0):
-        return False  # unchunked, or no chunk index: walk the data section
+        raise _UnchunkedError
+    data_end = summary_start
     for mi in meta_indexes:
+        if not 0 < mi.offset < data_end:
+            raise _BadError(f"a metadata index points at byte {mi.offset}, outside the data")
         opcode, length = _HDR.unpack_from(d, mi.offset)
-        if opcode == Opcode.METADATA:
-            at = mi.offset + RECORD_HEADER_SIZE
-            md = _parse(Metadata, memoryview(d)[at : at + length])
-            s.metadata[md.name] = dict(md.metadata)
+        if opcode != Opcode.METADATA or mi.offset + RECORD_HEADER_SIZE + length > data_end:
+            raise _BadError(f"a metadata index points at byte {mi.offset}, where there is none")
+        at = mi.offset + RECORD_HEADER_SIZE
+        md = _parse(Metadata, memoryview(d)[at : at + length])
+        s.metadata[md.name] = dict(md.metadata)
     for ci in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
-        s.chunks.append(_chunk_ref(s, ci.chunk_start_offset, ci.message_index_offsets or None))
+        if not 0 < ci.chunk_start_offset < data_end:
+            raise _BadError(f"a chunk index points at byte {ci.chunk_start_offset}, outside "
+                            "the data")  # fmt: skip
+        c = _chunk_ref(s, ci.chunk_start_offset, ci.message_index_offsets or None, data_end)
+        if (c.length, c.compression, c.uncompressed_size, c.start_time, c.end_time) != (
+            ci.chunk_length, ci.compression, ci.uncompressed_size, ci.message_start_time,
+            ci.message_end_time,
+        ):  # fmt: skip
+            raise _BadError(f"the chunk index of the chunk at byte {c.offset} disagrees with it")
+        for ioff in (c.message_index or {}).values():
+            if not c.offset + c.length <= ioff < data_end:
+                raise _BadError(f"a message index of the chunk at byte {c.offset} is misplaced")
+            if _HDR.unpack_from(d, ioff)[0] != Opcode.MESSAGE_INDEX:
+                raise _BadError(f"no message index at byte {ioff}")
+        _add_chunk(s, c)
+    _check_data_crc(s, summary_start - _DATA_END_SIZE)
     if not s.channels and s.chunks:
         _walk_chunks_for_channels(s)
-    return True
 
 
-def _chunk_ref(s: Scan, offset: int, index: dict[int, int] | None) -> ChunkRef:
+class _UnchunkedError(_BadError):
+    """No chunk index (an unchunked file): walk the data section, no damage."""
+
+
+_DATA_END_SIZE = RECORD_HEADER_SIZE + 4
+
+
+def _check_data_crc(s: Scan, at: int) -> None:
+    """Check the DataEnd record's data-section CRC (when it is not 0): it vouches for every
+    byte before it, so chunks need no CRC check of their own."""
     d = s.data
+    if at < len(MAGIC) or at + _DATA_END_SIZE > s.size:
+        return
+    opcode, length = _HDR.unpack_from(d, at)
+    if opcode != Opcode.DATA_END or length < 4:
+        return
+    (crc,) = struct.unpack_from("<I", d, at + RECORD_HEADER_SIZE)
+    if not crc:
+        return
+    if zlib.crc32(d[:at]) == crc and not s.damage:
+        s.verified = True
+    elif zlib.crc32(d[:at]) != crc:
+        s.damaged("data_crc", "the data section's CRC does not match: some bytes changed "
+                  "since it was written (each chunk's own CRC was checked)")  # fmt: skip
+
+
+def _chunk_ref(
+    s: Scan, offset: int, index: dict[int, int] | None, limit: int | None = None
+) -> ChunkRef:
+    """The chunk record at ``offset``, its header parsed and checked for consistency
+    (:class:`_BadError` if it is no chunk or its lengths do not add up)."""
+    d = s.data
+    limit = s.size if limit is None else limit
     opcode, length = _HDR.unpack_from(d, offset)
     if opcode != Opcode.CHUNK:
-        raise LogError(f"{s.path}: corrupt MCAP: no chunk record at byte {offset}")
-    _start, _end, usize, _crc = CHUNK_HEAD.unpack_from(d, offset + RECORD_HEADER_SIZE)
+        raise _BadError(f"no chunk record at byte {offset}")
+    end = offset + RECORD_HEADER_SIZE + length
+    if end > limit:
+        raise _BadError(f"the chunk at byte {offset} runs past byte {limit}")
+    start_t, end_t, usize, crc = CHUNK_HEAD.unpack_from(d, offset + RECORD_HEADER_SIZE)
     p = offset + RECORD_HEADER_SIZE + CHUNK_HEAD.size
     (clen,) = struct.unpack_from("<I", d, p)
+    if clen > 8:
+        raise _BadError(f"the chunk at byte {offset} names no known compression")
     compression = bytes(d[p + 4 : p + 4 + clen]).decode()
     p += 4 + clen
     (rlen,) = struct.unpack_from("<Q", d, p)
-    return ChunkRef(offset, RECORD_HEADER_SIZE + length, compression, usize, p + 8, rlen, index)
+    if p + 8 + rlen != end or compression not in ("", "zstd", "lz4"):
+        raise _BadError(f"the chunk at byte {offset} has inconsistent lengths or compression")
+    return ChunkRef(offset, RECORD_HEADER_SIZE + length, compression, usize, p + 8, rlen,
+                    index, crc, start_t, end_t)  # fmt: skip
+
+
+def _add_chunk(s: Scan, c: ChunkRef) -> None:
+    """Keep ``c``, unless it repeats an earlier chunk byte for byte (a duplicated region)."""
+    key = (c.crc, c.start_time, c.end_time, c.uncompressed_size, c.records_length)
+    if c.crc and key in s._seen:
+        k = s._seen[key]
+        old = s.chunks[k]
+        if _records(s, old, quiet=True) is None and _records(s, c, quiet=True) is not None:
+            s.chunks[k] = c  # the earlier copy is damaged, this one holds: read this one
+            s.damaged("chunk_duplicate", f"the chunk at byte {c.offset} repeats the damaged "
+                      f"one at byte {old.offset}, and holds: read instead of it")  # fmt: skip
+            return
+        s.damaged("chunk_duplicate", f"the chunk at byte {c.offset} repeats the one at byte "
+                  f"{old.offset}: skipped")  # fmt: skip
+        return
+    s._seen[key] = len(s.chunks)
+    s.chunks.append(c)
 
 
 def _walk(s: Scan) -> None:
-    """Walk the data section's records; a cut (truncated file) ends the walk."""
+    """Walk the data section's records. A cut (truncated file) ends the walk; bytes that are
+    no record in the middle are skipped up to the next chunk whose CRC holds."""
     d, size = s.data, s.size
     pos = 8
     s.walked = True
-    last: ChunkRef | None = None
     while True:
         if pos + RECORD_HEADER_SIZE > size:
-            if pos < size:
-                s.whole, s.cut_at, s.cut_in = False, pos, "record header"
-            else:
-                s.whole, s.cut_at, s.cut_in = False, pos, ""
+            s.whole, s.truncated, s.cut_at = False, True, pos
+            s.cut_in = "record header" if pos < size else ""
             break
         opcode, length = _HDR.unpack_from(d, pos)
         end = pos + RECORD_HEADER_SIZE + length
-        if opcode > 0x0F or opcode == 0:
-            s.whole, s.cut_at, s.cut_in = False, pos, "unreadable record"
-            break
-        if end > size:
-            s.whole, s.cut_at, s.cut_in = False, pos, Opcode(opcode).name.lower().replace("_", " ")
-            break
+        if opcode > 0x0F or opcode == 0 or end > size:
+            nxt = _resync(s, pos + 1)
+            if nxt is None:  # nothing readable after: the file was cut here
+                s.whole, s.truncated, s.cut_at = False, True, pos
+                s.cut_in = ("unreadable record" if opcode > 0x0F or opcode == 0
+                            else Opcode(opcode).name.lower().replace("_", " "))  # fmt: skip
+                break
+            s.damaged("unreadable", f"bytes {pos} to {nxt} are no record: skipped")
+            pos = nxt
+            continue
         body = memoryview(d)[pos + RECORD_HEADER_SIZE : end]
-        if _schema_or_channel(s, opcode, body):
-            pass
-        elif opcode == Opcode.METADATA:
-            md = _parse(Metadata, body)
-            s.metadata[md.name] = dict(md.metadata)
-        elif opcode == Opcode.CHUNK:
-            last = _chunk_ref(s, pos, None)
-            s.chunks.append(last)
-        elif opcode == Opcode.MESSAGE:
-            s.loose.append((pos, RECORD_HEADER_SIZE + length))
-        elif opcode in (Opcode.DATA_END, Opcode.FOOTER):
+        try:
+            if _schema_or_channel(s, opcode, body):
+                pass
+            elif opcode == Opcode.METADATA:
+                md = _parse(Metadata, body)
+                s.metadata[md.name] = dict(md.metadata)
+            elif opcode == Opcode.CHUNK:
+                c = _chunk_ref(s, pos, None)
+                if _records(s, c, quiet=True) is None:  # do not trust its length: resync
+                    raise _BadError("its records do not hold")
+                _add_chunk(s, c)
+            elif opcode == Opcode.MESSAGE:
+                s.loose.append((pos, RECORD_HEADER_SIZE + length))
+            elif opcode == Opcode.DATA_END:
+                body.release()
+                _check_data_crc(s, pos)
+                if not _footer_follows(s, end):  # the summary was cut: a recovered file
+                    s.whole, s.truncated, s.cut_at, s.cut_in = False, True, end, "summary"
+                break
+            elif opcode == Opcode.FOOTER:
+                body.release()
+                break
+        except (_BadError, ValueError, struct.error, EOFError, UnicodeDecodeError) as err:
             body.release()
-            break
+            nxt = _resync(s, pos + 1)
+            what = Opcode(opcode).name.lower().replace("_", " ")
+            if opcode == Opcode.CHUNK:
+                with contextlib.suppress(_BadError, ValueError, struct.error):
+                    c = _chunk_ref(s, pos, None)
+                    s.damaged("chunk_damaged", _chunk_note(s, c, str(err)))
+                    what = ""
+            if what:
+                s.damaged("unreadable", f"the {what} record at byte {pos} does not parse "
+                          f"({err}): skipped")  # fmt: skip
+            if nxt is None:
+                s.whole, s.truncated, s.cut_at, s.cut_in = False, True, pos, "damaged record"
+                break
+            pos = nxt
+            continue
         body.release()
         pos = end
     _walk_chunks_for_channels(s)
 
 
-def decompress(s: Scan, c: ChunkRef) -> bytes:
+def _footer_follows(s: Scan, pos: int) -> bool:
+    """Whether the file, after the DataEnd at ``pos``, ends in a footer and the magic."""
+    d = s.data
+    return s.size >= pos + FOOTER_SIZE + len(MAGIC) and d[s.size - len(MAGIC) :] == MAGIC and (
+        _HDR.unpack_from(d, s.size - len(MAGIC) - FOOTER_SIZE)[0] == Opcode.FOOTER
+    )
+
+
+def _resync(s: Scan, pos: int) -> int | None:
+    """The offset of the next chunk or metadata record after ``pos`` that holds (a chunk
+    whose CRC matches its records; metadata that parses), or ``None``."""
+    d, size = s.data, s.size
+    while True:
+        nxt = min((i for i in (d.find(b"\x06", pos), d.find(b"\x0c", pos)) if i >= 0),
+                  default=-1)  # fmt: skip
+        if nxt < 0 or nxt + RECORD_HEADER_SIZE > size:
+            return None
+        pos = nxt + 1
+        opcode, length = _HDR.unpack_from(d, nxt)
+        if nxt + RECORD_HEADER_SIZE + length > size or length < 4:
+            continue
+        try:
+            if opcode == Opcode.CHUNK:
+                c = _chunk_ref(s, nxt, None)
+                if c.crc and _records(s, c, quiet=True) is not None:
+                    return nxt
+            else:
+                body = d[nxt + RECORD_HEADER_SIZE : nxt + RECORD_HEADER_SIZE + length]
+                md = _parse(Metadata, body)
+                if md.name.startswith("bbs."):
+                    return nxt
+        except (_BadError, ValueError, struct.error, EOFError, UnicodeDecodeError, LogError):
+            continue
+
+
+def _records(s: Scan, c: ChunkRef, *, quiet: bool = False) -> bytes | None:
+    """``c``'s records, decompressed and checked (size, CRC unless the data section's CRC
+    vouches for them, records that tile the chunk); ``None`` when it is damaged, which is
+    noted once (unless ``quiet``) and the chunk then skipped everywhere."""
+    if c.bad is not None:
+        return None
     raw = s.data[c.records_offset : c.records_offset + c.records_length]
-    if c.compression == "":
-        return bytes(raw)
+    why = None
+    buf = b""
     try:
-        if c.compression == "zstd":
+        if c.compression == "":
+            buf = bytes(raw)
+        elif c.compression == "zstd":
             import zstandard
 
-            return bytes(
+            buf = bytes(
                 zstandard.ZstdDecompressor().decompress(raw, max_output_size=c.uncompressed_size)
             )
-        if c.compression == "lz4":
+        else:
             import lz4.frame  # type: ignore[import-untyped]
 
-            return bytes(lz4.frame.decompress(raw))
-    except Exception as err:  # a damaged chunk: say which one
-        raise LogError(f"{s.path}: chunk at byte {c.offset} does not decompress: {err}") from err
-    raise LogError(f"{s.path}: chunk compression {c.compression!r} is not supported")
+            buf = bytes(lz4.frame.decompress(raw))
+    except Exception as err:
+        why = f"it does not decompress: {err}"
+    if why is None and len(buf) != c.uncompressed_size:
+        why = f"{len(buf)} bytes decompressed, {c.uncompressed_size} declared"
+    if why is None and not c.checked and not (s.verified and not quiet):
+        if c.crc and zlib.crc32(buf) != c.crc:
+            why = "CRC mismatch"
+        elif not _tiles(buf):
+            why = "its records do not add up to its length"
+    if why is not None:
+        if not quiet:
+            c.bad = why
+            s.damaged("chunk_crc" if why == "CRC mismatch" else "chunk_damaged",
+                      _chunk_note(s, c, why))  # fmt: skip
+        return None
+    if not quiet:
+        c.checked = True
+    return buf
+
+
+def _tiles(buf: bytes) -> bool:
+    """Whether ``buf`` is a whole number of records with known opcodes."""
+    pos, n = 0, len(buf)
+    unpack = _HDR.unpack_from
+    while pos + RECORD_HEADER_SIZE <= n:
+        opcode, length = unpack(buf, pos)
+        if opcode == 0 or opcode > 0x0F:
+            return False
+        pos += RECORD_HEADER_SIZE + length
+    return pos == n
+
+
+def _chunk_note(s: Scan, c: ChunkRef, why: str) -> str:
+    k = next((i for i, x in enumerate(s.chunks) if x is c), len(s.chunks))
+    what = "its messages"
+    if c.message_index:
+        n, topics = 0, []
+        for cid, ioff in c.message_index.items():
+            with contextlib.suppress(Exception):
+                _got, entries = _index_entries(s, ioff)
+                n += len(entries)
+                ch = s.channels.get(cid)
+                topics.append(ch.topic if ch is not None else f"channel {cid}")
+        shown = ", ".join(sorted(topics)[:6]) + (", ..." if len(topics) > 6 else "")
+        what = f"{n} messages of {shown}"
+    return (f"chunk {k} at byte {c.offset} is damaged ({why}): skipped {what} from log time "
+            f"{c.start_time} to {c.end_time} ns")  # fmt: skip
+
+
+def decompress(s: Scan, c: ChunkRef) -> bytes:
+    """``c``'s records, checked (a :class:`LogError` naming the chunk if it is damaged)."""
+    buf = _records(s, c)
+    if buf is None:
+        raise LogError(f"{s.path}: chunk at byte {c.offset} is damaged ({c.bad})")
+    return buf
 
 
 def _walk_records(buf: bytes) -> Iterator[tuple[int, int, int]]:
@@ -283,14 +548,20 @@ def _walk_records(buf: bytes) -> Iterator[tuple[int, int, int]]:
 def _walk_chunks_for_channels(s: Scan) -> None:
     """Schemas and channels that live only inside chunks (no summary, or none repeated)."""
     for c in s.chunks:
-        buf = decompress(s, c)
+        buf = _records(s, c)
+        if buf is None:
+            continue
         for opcode, off, ln in _walk_records(buf):
-            if opcode == Opcode.SCHEMA:
-                sc = _parse(Schema, buf[off + RECORD_HEADER_SIZE : off + ln])
-                s.schemas.setdefault(sc.id, sc)
-            elif opcode == Opcode.CHANNEL:
-                ch = _parse(Channel, buf[off + RECORD_HEADER_SIZE : off + ln])
-                s.channels.setdefault(ch.id, ch)
+            try:
+                if opcode == Opcode.SCHEMA:
+                    sc = _parse(Schema, buf[off + RECORD_HEADER_SIZE : off + ln])
+                    s.schemas.setdefault(sc.id, sc)
+                elif opcode == Opcode.CHANNEL:
+                    ch = _parse(Channel, buf[off + RECORD_HEADER_SIZE : off + ln])
+                    s.channels.setdefault(ch.id, ch)
+            except (ValueError, struct.error, EOFError, UnicodeDecodeError) as err:
+                s.damaged("unreadable", f"a schema or channel record in the chunk at byte "
+                          f"{c.offset} does not parse ({err})")  # fmt: skip
 
 
 @dataclass
@@ -335,9 +606,10 @@ def iter_batches(
 
 def iter_log_times(s: Scan) -> Iterator[tuple[int, np.ndarray]]:
     """``(channel id, log times)`` per chunk and channel, from the message indexes without
-    decompressing when the file has them, else by walking the chunks."""
+    decompressing when the data section's CRC vouches for them, else from the checked
+    chunks (a damaged chunk counts nothing)."""
     for c in s.chunks:
-        if c.message_index is not None:
+        if c.message_index is not None and s.verified:
             for cid, ioff in c.message_index.items():
                 _got, entries = _index_entries(s, ioff)
                 yield cid, entries[:, 0]
@@ -348,20 +620,75 @@ def iter_log_times(s: Scan) -> Iterator[tuple[int, np.ndarray]]:
         yield from _loose_batch(s, None).log_times.items()
 
 
+def _indexed(s: Scan, c: ChunkRef, buf: bytes) -> dict[int, np.ndarray] | None:
+    """The chunk's message indexes, ``{channel: entries (log time, offset)}``, checked
+    against its records: every entry points at a message record of that channel and log
+    time, and the indexed messages are all of the chunk's messages. ``None`` (and a
+    ``message_index`` note) when they disagree: the caller walks the chunk instead."""
+    assert c.message_index is not None
+    n = len(buf)
+    out: dict[int, np.ndarray] = {}
+    try:
+        for cid, ioff in c.message_index.items():
+            got, entries = _index_entries(s, ioff)
+            if got != cid:
+                raise _BadError(f"the index at byte {ioff} is for channel {got}, not {cid}")
+            out[cid] = entries
+        offs = np.concatenate([e[:, 1] for e in out.values()]) if out else np.zeros(0, "<u8")
+        times = np.concatenate([e[:, 0] for e in out.values()]) if out else offs
+        cids = np.concatenate([np.full(len(e), cid) for cid, e in out.items()]) if out else offs
+        if offs.size:
+            if int(offs.max()) + MESSAGE_DATA_AT > n:
+                raise _BadError("an entry points past the chunk's end")
+            v = np.frombuffer(buf, dtype=np.uint8)
+            o = offs.astype(np.int64)
+            op = v[o]
+            ln = np.zeros(o.size, dtype=np.int64)
+            ch = np.zeros(o.size, dtype=np.int64)
+            lt = np.zeros(o.size, dtype=np.uint64)
+            for k in range(8):
+                ln |= v[o + MESSAGE_LENGTH_AT + k].astype(np.int64) << (8 * k)
+                lt |= v[o + MESSAGE_LOG_TIME_AT + k].astype(np.uint64) << np.uint64(8 * k)
+            for k in range(2):
+                ch |= v[o + MESSAGE_CHANNEL_AT + k].astype(np.int64) << (8 * k)
+            if (op != Opcode.MESSAGE).any() or (ch != cids).any() or (lt != times).any():
+                raise _BadError("an entry points at no message of its channel and time")
+            order = np.argsort(o, kind="stable")
+            start, end = o[order], (o + RECORD_HEADER_SIZE + ln)[order]
+            if (end > n).any() or (start[1:] < end[:-1]).any():
+                raise _BadError("entries overlap or run past the chunk's end")
+            gaps = [(0, int(start[0]))] + [
+                (int(a), int(b)) for a, b in zip(end[:-1].tolist(), start[1:].tolist(),
+                                                 strict=True) if b > a
+            ] + [(int(end[-1]), n)]  # fmt: skip
+        else:
+            gaps = [(0, n)]
+        for a, b in gaps:  # between indexed messages only other records (schemas, channels)
+            for opcode, off, ln_ in _walk_records(buf[a:b]):
+                if opcode == Opcode.MESSAGE or off + ln_ > b - a:
+                    raise _BadError("a message of the chunk is not indexed")
+    except (_BadError, LogError, ValueError, struct.error) as err:
+        s.damaged("message_index", f"the message index of the chunk at byte {c.offset} "
+                  f"disagrees with it ({err}): the chunk was walked instead")  # fmt: skip
+        c.message_index = None
+        return None
+    return out
+
+
 def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
     parts: list[bytes] = []
     offs: dict[int, list[np.ndarray]] = {}
     times: dict[int, list[np.ndarray]] = {}
     base = 0
     for c in group:
-        buf = decompress(s, c)
-        if c.message_index is not None:
-            for cid, ioff in c.message_index.items():
+        buf = _records(s, c)
+        if buf is None:  # damaged: skipped, and named in s.damage
+            continue
+        index = _indexed(s, c, buf) if c.message_index is not None else None
+        if index is not None:
+            for cid, entries in index.items():
                 if channels is not None and cid not in channels:
                     continue
-                got, entries = _index_entries(s, ioff)
-                if got != cid:
-                    raise LogError(f"{s.path}: corrupt MCAP: message index channel mismatch")
                 offs.setdefault(cid, []).append(entries[:, 1].astype(np.int64) + base)
                 times.setdefault(cid, []).append(entries[:, 0])
         else:

@@ -131,12 +131,24 @@ def world_geometry(s: Scan) -> Any:
 
 
 def recovery_note(s: Scan, messages: int) -> str:
+    if s.cut_in == "summary":
+        return (f"recovered {len(s.chunks)} chunks, {messages} messages; the file ends in its "
+                f"summary section at byte {s.size} (the data section is complete)")  # fmt: skip
     where = (
         f"the file ends mid-{s.cut_in} at byte {s.cut_at}"
         if s.cut_in
         else f"the file ends at byte {s.cut_at} with no summary or footer"
     )
     return f"recovered {len(s.chunks)} of ? chunks, {messages} messages; {where}"
+
+
+def scan_problems(s: Scan) -> list[Problem]:
+    """The file's damage and truncation as problems (``bbs doctor``), counted per check."""
+    out = [Problem(d.check, 1, d.note) for d in s.damage]
+    if s.truncated:
+        out.append(Problem("recovered", 1, "the file has no valid footer: only its complete "
+                           "chunks were read"))  # fmt: skip
+    return merge(out)
 
 
 @dataclass
@@ -268,7 +280,7 @@ class _Loader:
     def run(self) -> RunLog:
         s = self.s
         wanted = set(self.vote_ch) | set(self.out_ch) | set(self.other_ch)
-        count_all = not s.whole
+        count_all = s.truncated
         for batch in iter_batches(s, None if count_all else wanted):
             if count_all:
                 self.messages += sum(len(o) for o in batch.offsets.values())
@@ -621,7 +633,7 @@ class _Loader:
             except json.JSONDecodeError:
                 mission = None
         geometry = world_geometry(s)
-        recovered = not s.whole
+        recovered = s.truncated
         log = RunLog(
             config=self.config,
             votes=votes,
@@ -635,7 +647,8 @@ class _Loader:
             recovery_note=recovery_note(s, self.messages) if recovered else "",
             path=s.path,
         )
-        log.problems = merge(self.problems, check_log(log))
+        log.damage = [d.note for d in s.damage]
+        log.problems = merge(scan_problems(s), self.problems, check_log(log))
         return log
 
 

@@ -75,7 +75,10 @@ def render_text(info: dict[str, Any]) -> str:
 
 def _render_text(info: dict[str, Any]) -> str:
     lines = []
-    state = "RECOVERED (the writer died)" if info["recovered"] else "whole"
+    state = "RECOVERED (the file was cut: the writer died)" if info["recovered"] else "whole"
+    if info["damage"]:
+        state = f"DAMAGED ({len(info['damage'])} damaged part(s) skipped)" + (
+            "; " + state if info["recovered"] else "")  # fmt: skip
     if info["kind"] == "bbs":
         lines.append(
             f"{info['path']}: bbs log, format {info['format_version']}, written by bbs-replay "
@@ -85,6 +88,7 @@ def _render_text(info: dict[str, Any]) -> str:
         lines.append(f"{info['path']}: MCAP file, not a bbs log (no bbs.run metadata); {state}")
     if info["recovered"]:
         lines.append(f"recovery: {info['recovery_note']}")
+    lines += [f"damage: {d}" for d in info["damage"]]
     comp = "/".join(info["compression"]) or "no chunks"
     lines.append(
         f"duration {info['duration_s']:.2f} s; {info['messages']:,} messages in "
@@ -105,7 +109,6 @@ def _render_text(info: dict[str, Any]) -> str:
             "contract: " + (", ".join(f"{k} {v}" for k, v in probs.items()) +
                             f" (bbs doctor {info['path']})" if probs else "kept (no problems)")
         )  # fmt: skip
-        lines += [f"damage: {d}" for d in info["damage"]]
         c = info["counts"]
         lines.append(
             f"counts: {c['votes']:,} votes, {c['outputs']:,} outputs, {c['readings']:,} "
