@@ -57,8 +57,11 @@ def _first(mask: np.ndarray) -> int:
     return int(np.argmax(mask))
 
 
-def check_log(log: RunLog) -> list[Problem]:
-    """The contract's breaks in ``log``'s columns and configuration."""
+def check_log(
+    log: RunLog, names: tuple[set[str], set[str], set[str]] | None = None
+) -> list[Problem]:
+    """The contract's breaks in ``log``'s columns and configuration. ``names`` (the reader
+    knows them): the effectors and behaviors that voted, and the effectors with outputs."""
     out: list[Problem] = []
 
     def add(check: str, count: int, example: str) -> None:
@@ -96,33 +99,57 @@ def check_log(log: RunLog) -> list[Problem]:
         add("vote_times", bad.sum(), f"{where(_first(bad))}: cast_ns {int(cast[_first(bad)])}")
     o = log.outputs
     effectors = cfg.effectors
+    out_e: set[str] = set() if names is None else set(names[2])
     if o.height:
-        modes = o["mode"]
-        bad_m = ~modes.is_in(list(MODES)).to_numpy()
-        i = _first(bad_m)
-        add("output_mode", bad_m.sum(),
-            f"output of {o['effector'][i]!r} at t_ns={o['t_ns'][i]}: mode {modes[i]}")  # fmt: skip
-        value = o["value"].to_numpy()
-        lo = o["effector"].replace_strict(
-            {e: s.lo for e, s in effectors.items()}, default=-math.inf, return_dtype=pl.Float64
-        ).to_numpy()
-        hi = o["effector"].replace_strict(
-            {e: s.hi for e, s in effectors.items()}, default=math.inf, return_dtype=pl.Float64
-        ).to_numpy()
-        bad = ~(np.isfinite(value) & (value >= lo) & (value <= hi))
-        i = _first(bad)
-        add("output_value", bad.sum(),
-            f"output of {o['effector'][i]!r} at t_ns={o['t_ns'][i]}: value {value[i]} "
-            f"(range [{lo[i]:g}, {hi[i]:g}])")  # fmt: skip
-        n_live = o["n_live"].to_numpy()
-        bad = n_live < 0
-        add("output_n_live", bad.sum(), f"n_live {n_live[_first(bad)]}")
+        # per effector first (one pass); rows only when something is wrong
+        per = o.group_by("effector").agg(
+            pl.col("value").min().alias("lo"), pl.col("value").max().alias("hi"),
+            pl.col("value").is_nan().any().alias("nan"), pl.col("n_live").min().alias("n_live"),
+            pl.col("mode").unique().alias("modes"),
+        )  # fmt: skip
+        out_e = set(per["effector"].to_list()) if names is None else out_e
+        modes_seen = {m for ms in per["modes"].to_list() for m in ms}
+        if not modes_seen <= set(MODES):
+            bad_m = ~o["mode"].is_in(list(MODES)).to_numpy()
+            i = _first(bad_m)
+            add("output_mode", bad_m.sum(), f"output of {o['effector'][i]!r} at "
+                f"t_ns={o['t_ns'][i]}: mode {o['mode'][i]}")  # fmt: skip
+        offside = [
+            e for e, lo, hi, nan in per.select("effector", "lo", "hi", "nan").iter_rows()
+            if nan or not (effectors[e].lo if e in effectors else -math.inf) <= lo
+            or not hi <= (effectors[e].hi if e in effectors else math.inf)
+            or not (math.isfinite(lo) and math.isfinite(hi))
+        ]  # fmt: skip
+        if offside:
+            value = o["value"].to_numpy()
+            lo_col = o["effector"].replace_strict(
+                {e: sp.lo for e, sp in effectors.items()}, default=-math.inf,
+                return_dtype=pl.Float64,
+            ).to_numpy()  # fmt: skip
+            hi_col = o["effector"].replace_strict(
+                {e: sp.hi for e, sp in effectors.items()}, default=math.inf,
+                return_dtype=pl.Float64,
+            ).to_numpy()  # fmt: skip
+            bad = ~(np.isfinite(value) & (value >= lo_col) & (value <= hi_col))
+            i = _first(bad)
+            add("output_value", bad.sum(),
+                f"output of {o['effector'][i]!r} at t_ns={o['t_ns'][i]}: value {value[i]} "
+                f"(range [{lo_col[i]:g}, {hi_col[i]:g}])")  # fmt: skip
+        if (per["n_live"] < 0).any():
+            n_live = o["n_live"].to_numpy()
+            bad = n_live < 0
+            add("output_n_live", bad.sum(), f"n_live {n_live[_first(bad)]}")
     # names, p_max, idle, unknown components
-    voted_e = set(v["effector"].unique().to_list()) if v.height else set()
-    voted_b = set(v["behavior"].unique().to_list()) if v.height else set()
-    out_e = set(o["effector"].unique().to_list()) if o.height else set()
-    names = {*voted_e, *voted_b, *out_e, *log.readings, *(c.name for c in cfg.specs)}
-    bad_names = sorted(n for n in names if not (isinstance(n, str) and NAME_RE.match(n)))
+    voted_e: set[str] = set()
+    voted_b: set[str] = set()
+    if names is not None:
+        voted_e, voted_b, _ = names
+    elif v.height:  # both in one pass (polars runs them in parallel)
+        found = v.lazy().select(pl.col("effector").unique().implode(),
+                                pl.col("behavior").unique().implode()).collect()  # fmt: skip
+        voted_e, voted_b = set(found["effector"][0]), set(found["behavior"][0])
+    every = {*voted_e, *voted_b, *out_e, *log.readings, *(c.name for c in cfg.specs)}
+    bad_names = sorted(n for n in every if not (isinstance(n, str) and NAME_RE.match(n)))
     add("name", len(bad_names), repr(bad_names[0]) if bad_names else "")
     agent_p_max = cfg.agent.get("p_max")
     if agent_p_max is not None:

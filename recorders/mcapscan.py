@@ -53,6 +53,7 @@ from .mcapio import (
     RECORD_HEADER,
     RECORD_HEADER_SIZE,
 )
+from .wire import Views
 
 _HDR = RECORD_HEADER
 _PAD = 16  # zero bytes after each batch buffer so 8-byte reads never run off its end
@@ -301,9 +302,11 @@ def _check_data_crc(s: Scan, at: int) -> None:
     (crc,) = struct.unpack_from("<I", d, at + RECORD_HEADER_SIZE)
     if not crc:
         return
-    if zlib.crc32(d[:at]) == crc and not s.damage:
+    with memoryview(d) as view, view[:at] as section:  # no copy of the file
+        holds = zlib.crc32(section) == crc
+    if holds and not s.damage:
         s.verified = True
-    elif zlib.crc32(d[:at]) != crc:
+    elif not holds:
         s.damaged("data_crc", "the data section's CRC does not match: some bytes changed "
                   "since it was written (each chunk's own CRC was checked)")  # fmt: skip
 
@@ -485,7 +488,7 @@ def _records(s: Scan, c: ChunkRef, *, quiet: bool = False) -> bytes | None:
     if why is None and not c.checked and not (s.verified and not quiet):
         if c.crc and zlib.crc32(buf) != c.crc:
             why = "CRC mismatch"
-        elif not _tiles(buf):
+        elif not c.crc and not _tiles(buf):  # no CRC: at least its structure must hold
             why = "its records do not add up to its length"
     if why is not None:
         if not quiet:
@@ -640,26 +643,23 @@ def _indexed(s: Scan, c: ChunkRef, buf: bytes) -> dict[int, np.ndarray] | None:
         if offs.size:
             if int(offs.max()) + MESSAGE_DATA_AT > n:
                 raise _BadError("an entry points past the chunk's end")
-            v = np.frombuffer(buf, dtype=np.uint8)
+            v = Views.of(np.frombuffer(buf + bytes(8), dtype=np.uint8))  # unaligned reads
             o = offs.astype(np.int64)
-            op = v[o]
-            ln = np.zeros(o.size, dtype=np.int64)
-            ch = np.zeros(o.size, dtype=np.int64)
-            lt = np.zeros(o.size, dtype=np.uint64)
-            for k in range(8):
-                ln |= v[o + MESSAGE_LENGTH_AT + k].astype(np.int64) << (8 * k)
-                lt |= v[o + MESSAGE_LOG_TIME_AT + k].astype(np.uint64) << np.uint64(8 * k)
-            for k in range(2):
-                ch |= v[o + MESSAGE_CHANNEL_AT + k].astype(np.int64) << (8 * k)
+            op = v.u8[o]
+            length = v.u64[o + MESSAGE_LENGTH_AT].astype(np.int64)
+            ch = v.u32[o + MESSAGE_CHANNEL_AT] & 0xFFFF
+            lt = v.u64[o + MESSAGE_LOG_TIME_AT]
             if (op != Opcode.MESSAGE).any() or (ch != cids).any() or (lt != times).any():
                 raise _BadError("an entry points at no message of its channel and time")
             order = np.argsort(o, kind="stable")
-            start, end = o[order], (o + RECORD_HEADER_SIZE + ln)[order]
-            if (end > n).any() or (start[1:] < end[:-1]).any():
+            start, end = o[order], (o + RECORD_HEADER_SIZE + length)[order]
+            if (length < MESSAGE_DATA_AT - RECORD_HEADER_SIZE).any() or (end > n).any() or (
+                start[1:] < end[:-1]
+            ).any():
                 raise _BadError("entries overlap or run past the chunk's end")
+            holes = np.flatnonzero(start[1:] > end[:-1])
             gaps = [(0, int(start[0]))] + [
-                (int(a), int(b)) for a, b in zip(end[:-1].tolist(), start[1:].tolist(),
-                                                 strict=True) if b > a
+                (int(end[i]), int(start[i + 1])) for i in holes.tolist()
             ] + [(int(end[-1]), n)]  # fmt: skip
         else:
             gaps = [(0, n)]
@@ -675,6 +675,17 @@ def _indexed(s: Scan, c: ChunkRef, buf: bytes) -> dict[int, np.ndarray] | None:
     return out
 
 
+def _trusted(s: Scan, c: ChunkRef) -> dict[int, np.ndarray]:
+    assert c.message_index is not None
+    out = {}
+    for cid, ioff in c.message_index.items():
+        got, entries = _index_entries(s, ioff)
+        if got != cid:
+            raise LogError(f"{s.path}: corrupt MCAP: message index channel mismatch")
+        out[cid] = entries
+    return out
+
+
 def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
     parts: list[bytes] = []
     offs: dict[int, list[np.ndarray]] = {}
@@ -684,7 +695,9 @@ def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
         buf = _records(s, c)
         if buf is None:  # damaged: skipped, and named in s.damage
             continue
-        index = _indexed(s, c, buf) if c.message_index is not None else None
+        index = None
+        if c.message_index is not None:  # the data section's CRC vouches for an index as written
+            index = _trusted(s, c) if s.verified else _indexed(s, c, buf)
         if index is not None:
             for cid, entries in index.items():
                 if channels is not None and cid not in channels:

@@ -161,12 +161,14 @@ class _Hdr:
     end: np.ndarray
     views: wire.Views
 
-    def log(self, rows: np.ndarray) -> np.ndarray:
-        """The records' log times, for ``rows``."""
-        return np.asarray(self.views.u64[self.off[rows] + MESSAGE_LOG_TIME_AT].view(np.int64))
+    def log(self, rows: np.ndarray | None = None) -> np.ndarray:
+        """The records' log times, for ``rows`` (all with ``None``)."""
+        off = self.off if rows is None else self.off[rows]
+        return np.asarray(self.views.u64[off + MESSAGE_LOG_TIME_AT].view(np.int64))
 
-    def pub(self, rows: np.ndarray) -> np.ndarray:
-        return np.asarray(self.views.u64[self.off[rows] + MESSAGE_PUBLISH_TIME_AT].view(np.int64))
+    def pub(self, rows: np.ndarray | None = None) -> np.ndarray:
+        off = self.off if rows is None else self.off[rows]
+        return np.asarray(self.views.u64[off + MESSAGE_PUBLISH_TIME_AT].view(np.int64))
 
 
 class _Loader:
@@ -207,6 +209,8 @@ class _Loader:
             "winner": behaviors_, "mode": modes,
         }  # fmt: skip
         self.problems: list[Problem] = []
+        self.used: dict[str, set[int]] = {"vote_effector": set(), "vote_behavior": set(),
+                                          "output_effector": set()}  # name codes, for checks
         self._mode_names: dict[int, dict[int, str]] = {}
 
     def problem(self, check: str, count: int, example: str) -> None:
@@ -481,24 +485,24 @@ class _Loader:
         seq = cols["seq"].values.astype(np.int64)
         arr = cols["arrival_ns"].values.astype(np.int64)
         cast = cols["cast_ns"].values.astype(np.int64)
-        zero = np.flatnonzero(arr == 0)
-        arr[zero] = h.log(zero)
-        zero = np.flatnonzero(cast == 0)
-        cast[zero] = h.pub(zero)
-        all_rows = np.arange(cid.size)
-        self._times("vote", arr, h.log(all_rows), cast, h.pub(all_rows), bad, cid)
+        log_t, pub_t = h.log(), h.pub()
+        zero = arr == 0
+        arr[zero] = log_t[zero]
+        zero = cast == 0
+        cast[zero] = pub_t[zero]
+        self._times("vote", arr, log_t, cast, pub_t, bad, cid)
         self.generic_rows += int(bad.sum())
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
             value[i], prio[i] = msg.value, msg.priority
             life[i], seq[i] = msg.lifetime_ns, msg.seq
-            log_t, pub_t = int(h.log(np.array([i]))[0]), int(h.pub(np.array([i]))[0])
-            arr[i] = msg.arrival_ns or log_t
-            cast[i] = msg.cast_ns or pub_t
-            if arr[i] != log_t or cast[i] != pub_t:
+            lt, pt = int(log_t[i]), int(pub_t[i])
+            arr[i] = msg.arrival_ns or lt
+            cast[i] = msg.cast_ns or pt
+            if arr[i] != lt or cast[i] != pt:
                 self.problem("arrival_log_time", 1, f"{self.s.channels[c].topic}: arrival_ns "
-                             f"{arr[i]}, log_time {log_t}")  # fmt: skip
+                             f"{arr[i]}, log_time {lt}")  # fmt: skip
             if msg.effector:
                 eff_names[i] = en.code(msg.effector)
             if msg.behavior:
@@ -508,6 +512,8 @@ class _Loader:
             ):
                 self.problem("topic_name", 1, f"{self.s.channels[c].topic}: a vote of "
                              f"{msg.behavior!r} on {msg.effector!r}")  # fmt: skip
+        self.used["vote_effector"] |= _used(eff_names)
+        self.used["vote_behavior"] |= _used(beh_names)
         self.votes.append({
             "effector": eff_names, "behavior": beh_names, "arrival_ns": arr, "cast_ns": cast,
             "value": value, "priority": prio, "lifetime_ns": life, "seq": seq,
@@ -530,9 +536,9 @@ class _Loader:
         clamped = cols["clamped"].values.astype(bool)
         t = cols["t_ns"].values.astype(np.int64)
         zero = np.flatnonzero(t == 0)
-        t[zero] = h.log(zero)
-        all_rows = np.arange(cid.size)
-        self._times("output", t, h.log(all_rows), None, None, bad, cid)
+        log_t = h.log()
+        t[zero] = log_t[zero]
+        self._times("output", t, log_t, None, None, bad, cid)
         en = self.names["out_effector"]
         eff_names = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
         wn = self.names["winner"]
@@ -556,11 +562,11 @@ class _Loader:
             c = int(cid[i])
             msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
             value[i], mode[i], n_live[i], clamped[i] = msg.value, msg.mode, msg.n_live, msg.clamped
-            log_t = int(h.log(np.array([i]))[0])
-            t[i] = msg.t_ns or log_t
-            if t[i] != log_t:
+            lt = int(log_t[i])
+            t[i] = msg.t_ns or lt
+            if t[i] != lt:
                 self.problem("arrival_log_time", 1, f"{self.s.channels[c].topic}: t_ns {t[i]}, "
-                             f"log_time {log_t}")  # fmt: skip
+                             f"log_time {lt}")  # fmt: skip
             if msg.effector and msg.effector != self.out_ch[c]:
                 self.problem("topic_name", 1, f"{self.s.channels[c].topic}: an output of "
                              f"{msg.effector!r}")  # fmt: skip
@@ -581,6 +587,7 @@ class _Loader:
                 nums, inverse = np.unique(mode[rows], return_inverse=True)
                 codes = np.array([mn.code(names.get(k, f"MODE_{k}")) for k in nums.tolist()])
                 modes[rows] = codes[inverse]
+        self.used["output_effector"] |= _used(eff_names)
         self.outputs.append({
             "effector": eff_names, "t_ns": t, "value": value, "mode": modes,
             "n_live": n_live, "winner": winner, "clamped": clamped,
@@ -648,7 +655,12 @@ class _Loader:
             path=s.path,
         )
         log.damage = [d.note for d in s.damage]
-        log.problems = merge(scan_problems(s), self.problems, check_log(log))
+        eff, beh = self.names["effector"].values, self.names["behavior"].values
+        used = self.used
+        names = ({str(eff[c]) for c in used["vote_effector"]},
+                 {str(beh[c]) for c in used["vote_behavior"]},
+                 {str(eff[c]) for c in used["output_effector"]})  # fmt: skip
+        log.problems = merge(scan_problems(s), self.problems, check_log(log, names))
         return log
 
 
@@ -674,6 +686,11 @@ class _Names:
             c = self._codes[name] = len(self.values)
             self.values.append(name)
         return c
+
+
+def _used(codes: np.ndarray) -> set[int]:
+    """The distinct codes in ``codes`` (small non-negative ints), without a sort."""
+    return set(np.flatnonzero(np.bincount(codes)).tolist()) if codes.size else set()
 
 
 def _lut(cid: np.ndarray, codes: Mapping[int, int]) -> np.ndarray:
