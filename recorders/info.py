@@ -69,12 +69,15 @@ def _summarize(s: Scan) -> dict[str, Any]:
             "rate_hz": _rate(n, first.get(cid), last.get(cid)),
         })  # fmt: skip
     compressions = sorted({c.compression or "none" for c in s.chunks})
+    copied = s.metadata.get("bbs.summary", {}).get("recovered") == "true"  # by bbs recover
+    notes = (s.metadata.get("bbs.summary", {}).get("recovery_note", "") if copied else "",
+             recovery_note(s, total) if s.truncated else "")  # fmt: skip
     return {
         "path": s.path,
         "kind": "bbs" if "bbs.run" in s.metadata else "mcap",
         "whole": not s.truncated and not s.damage,
-        "recovered": s.truncated,
-        "recovery_note": recovery_note(s, total) if s.truncated else "",
+        "recovered": s.truncated or copied,
+        "recovery_note": "; ".join(x for x in notes if x),
         "damage": [d.note for d in s.damage],
         "messages": total,
         "chunks": len(s.chunks),

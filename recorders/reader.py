@@ -640,7 +640,11 @@ class _Loader:
             except json.JSONDecodeError:
                 mission = None
         geometry = world_geometry(s)
-        recovered = s.truncated
+        copied = summary.get("recovered") == "true"  # a copy made by bbs recover
+        recovered = s.truncated or copied
+        note = recovery_note(s, self.messages) if s.truncated else ""
+        if copied:
+            note = "; ".join(x for x in (summary.get("recovery_note", "recovered"), note) if x)
         log = RunLog(
             config=self.config,
             votes=votes,
@@ -651,10 +655,12 @@ class _Loader:
             world=self.world.tables_from_messages(world_messages),
             mission=mission,
             recovered=recovered,
-            recovery_note=recovery_note(s, self.messages) if recovered else "",
+            recovery_note=note,
             path=s.path,
         )
         log.damage = [d.note for d in s.damage]
+        if copied:
+            self.problem("recovered", 1, note)
         eff, beh = self.names["effector"].values, self.names["behavior"].values
         used = self.used
         names = ({str(eff[c]) for c in used["vote_effector"]},

@@ -85,6 +85,7 @@ def _register() -> None:
         cmd_merge,
         cmd_policies,
         cmd_record,
+        cmd_recover,
         cmd_replay,
         cmd_report,
         cmd_resim,
