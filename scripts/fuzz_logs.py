@@ -146,6 +146,17 @@ def option_fuzz(n: int, rng: random.Random, work: Path) -> tuple[int, list[str]]
     return n, bad
 
 
+def without_data_crc(data: bytes) -> bytes:
+    """``data`` with its DataEnd record's CRC set to 0 (none written)."""
+    import struct
+
+    fpos = len(data) - 8 - 29
+    (summary_start,) = struct.unpack_from("<Q", data, fpos + 9)
+    d = bytearray(data)
+    d[summary_start - 4 : summary_start] = bytes(4)
+    return bytes(d)
+
+
 def main_() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mutations", type=int, default=2000, help="per fixture log")
@@ -154,7 +165,7 @@ def main_() -> int:
     ap.add_argument("--seed", type=int, default=15)
     a = ap.parse_args()
     rng = random.Random(a.seed)
-    total = Outcome()
+    total, nocrc = Outcome(), Outcome()
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -166,6 +177,19 @@ def main_() -> int:
                   f"tracebacks {len(out.tracebacks)}, hangs {len(out.hangs)}, "
                   f"silent data changes {len(out.silent)}")  # fmt: skip
             total.add(out)
+        for src in sorted((ROOT / "fixtures" / "logs").glob("*.mcap")):
+            # the same log as a writer without a data-section CRC would write it (mcap's own
+            # Python writer, older bbs logs): only chunk CRCs and structure guard it
+            plain = work / f"nocrc-{src.name}"
+            plain.write_bytes(without_data_crc(src.read_bytes()))
+            out = fuzz(plain, work, a.mutations // 2, a.seed)
+            meta = sum(x.startswith("[metadata]") for x in out.silent)
+            print(f"{plain.name} (no data-section CRC): {out.cases} mutants: {out.refused} "
+                  f"refused, {out.reported} reported, {out.unchanged} unchanged; tracebacks "
+                  f"{len(out.tracebacks)}, hangs {len(out.hangs)}, silent changes of messages "
+                  f"{len(out.silent) - meta}, of metadata only {meta} (no CRC covers "
+                  "metadata records without the data-section CRC)")  # fmt: skip
+            nocrc.add(out)
         accepted, refused, sc_bad = scenario_fuzz(a.scenarios, rng)
         print(f"scenarios: {a.scenarios}: {accepted} accepted and simulated, {refused} refused "
               f"with one line; problems {len(sc_bad)}")  # fmt: skip
@@ -177,8 +201,15 @@ def main_() -> int:
     print(f"TOTAL: tracebacks {len(total.tracebacks) + sum('traceback' in p for p in cli_problems + sc_bad + opt_bad)}, "  # noqa: E501
           f"hangs {len(total.hangs) + sum(p.startswith('hang') for p in cli_problems + sc_bad + opt_bad)}, "  # noqa: E501
           f"silent data changes {len(total.silent)}; {time.perf_counter() - t0:.0f} s")
+    meta = sum(x.startswith("[metadata]") for x in nocrc.silent)
+    print(f"without the data-section CRC: tracebacks {len(nocrc.tracebacks)}, hangs "
+          f"{len(nocrc.hangs)}, silent changes of messages {len(nocrc.silent) - meta}, of "
+          f"metadata only {meta}")  # fmt: skip
+    problems += nocrc.tracebacks + nocrc.hangs + [x for x in nocrc.silent if "[messages]" in x]
     for p in problems[:20]:
         print("  ", p[:2000])
+    for p in [x for x in nocrc.silent if x.startswith("[metadata]")][:5]:
+        print("   (metadata)", p[:300])
     return 1 if problems else 0
 
 

@@ -148,10 +148,13 @@ def check_mutant(
         out.silent.append(f"{what}: load and bbs info disagree on whether it is damaged")
     if said:
         out.reported += 1
-    elif same(fingerprint(log), baseline):
+        return
+    got = fingerprint(log)
+    if same(got, baseline):
         out.unchanged += 1
-    else:
-        out.silent.append(what)
+    else:  # which part changed: the messages, or only metadata (no CRC of its own)
+        part = "metadata" if same((*got[:4], *baseline[4:]), baseline) else "messages"
+        out.silent.append(f"[{part}] {what}")
 
 
 def fuzz(
