@@ -19,18 +19,20 @@ import polars as pl
 
 from bbs_replay.errors import ConfigError
 from bbs_replay.policies import Policy
-from bbs_replay.replay import Prepared, prepare, uses_batch
+from bbs_replay.replay import Prepared, prepare
 from bbs_replay.runlog import RunLog
 
 from .shapley import (
+    BATCH_BUDGET,
     GENERIC_BUDGET,
     MAX_SHAPLEY,
     loo_generic,
-    loo_slots,
+    loo_table,
     shapley_generic,
     shapley_slots,
+    shapley_table,
 )
-from .ticks import TickWeights, resolve, slot_table, tick_weights
+from .ticks import TickWeights, live_table, on_slots, resolve, slot_table, tick_weights
 
 NS = 1_000_000_000
 
@@ -121,16 +123,22 @@ def analyze_effector(
     spec = prep.specs[effector]
     note: str | None = None
     phi: np.ndarray | None = None
-    if uses_batch(pol, prep.supersede) and pol.attributes.equation1:
-        # Equation 1 over a slot table: every coalition fused at once (shapley.py)
-        table = slot_table(prep, effector)
-        loo = loo_slots(table, spec, prep.p_max, tw.value, policy=pol)
-        if shapley and nb <= max_shapley:
-            phi = shapley_slots(table, spec, prep.p_max)
+    n_votes = sum(len(r) for r in prep.groups[effector].values())
+    if pol.batch is not None:
+        # the batch form over the shared live table, with masks (shapley.py)
+        lt = live_table(prep, effector, pol)
+        loo = loo_table(lt, spec, pol, tw.value)
+        if shapley and nb <= max_shapley and on_slots(prep, pol):
+            # Equation 1 over a slot table: every coalition fused at once
+            phi = shapley_slots(slot_table(prep, effector), spec, prep.p_max)
+        elif shapley and nb <= max_shapley and n_votes * (1 << nb) <= BATCH_BUDGET:
+            phi = shapley_table(lt, spec, pol)
+        elif shapley and nb <= max_shapley:
+            note = (f"Shapley values under {pol.name!r} on {effector!r} skipped: "
+                    f"{1 << nb} runs over {n_votes} votes exceed the budget")  # fmt: skip
     else:
         assert tw.value is not None
         loo = loo_generic(prep, effector, pol, tw.value, tw.behaviors)
-        n_votes = sum(len(r) for r in prep.groups[effector].values())
         if shapley and nb <= max_shapley and n_votes * (1 << nb) <= GENERIC_BUDGET:
             phi = shapley_generic(prep, effector, pol, tw.behaviors)
         elif shapley and nb <= max_shapley:

@@ -23,9 +23,11 @@ at most :data:`MAX_SHAPLEY` behaviors per effector.
 For Equation 1 with supersede (one slot per behavior) all coalitions are fused at once,
 vectorized over coalitions and ticks: the sums of Equation 1 become the slot table's rows
 summed over each coalition (built by doubling), in blocks of ticks. (These sums are not in the
-replayer's bit-exact order; they agree with it to rounding, about 1e-15.) For other policies
-each coalition is one replay of the prepared log with only its behaviors' votes
-(:func:`~bbs_replay.replay.replay_prepared`; the log is prepared once).
+replayer's bit-exact order; they agree with it to rounding, about 1e-15.) For another policy
+with a batch form each coalition is one run of it over the shared live table with only the
+coalition's behaviors included (:func:`~bbs_replay.replay.fuse_table`: a behavior's live set
+never depends on another's votes); for a policy without one, one replay of the prepared log
+with only its behaviors' votes (:func:`~bbs_replay.replay.replay_prepared`).
 """
 
 from __future__ import annotations
@@ -35,14 +37,16 @@ import math
 import numpy as np
 
 from bbs_replay.policies import Policy
-from bbs_replay.policies.batch import SlotTable, override_key
-from bbs_replay.replay import Prepared, fuse_slots, replay_prepared
+from bbs_replay.policies.batch import LiveTable, SlotTable, override_key
+from bbs_replay.replay import Prepared, fuse_table, replay_prepared
 from bbs_replay.runlog import EffectorSpec
 
 #: the most behaviors per effector for which exact Shapley values are computed (2^n coalitions)
 MAX_SHAPLEY = 10
 #: generic (per-coalition replay) Shapley only below this many vote-replays (votes x 2^n)
 GENERIC_BUDGET = 4_000_000
+#: the same for a policy's batch form over the shared live table (compiled: far cheaper)
+BATCH_BUDGET = 400_000_000
 _BLOCK_CELLS = 1 << 17
 
 
@@ -70,25 +74,29 @@ def shapley_matrix(nb: int) -> np.ndarray:
     return c
 
 
-def loo_slots(
-    table: SlotTable,
-    spec: EffectorSpec,
-    p_max: float,
-    full: np.ndarray | None = None,
-    *,
-    policy: Policy | None = None,
+def loo_table(
+    table: LiveTable, spec: EffectorSpec, policy: Policy, full: np.ndarray | None = None
 ) -> np.ndarray:
-    """``|v(all) - v(all without b)|`` per behavior and tick (``fuse_slots`` with masks);
-    ``full`` is ``v(all)`` if already fused."""
+    """``|v(all) - v(all without b)|`` per behavior and tick (the batch form over the live
+    table, with masks); ``full`` is ``v(all)`` if already fused."""
     nb = len(table.behaviors)
     if full is None:
-        full = fuse_slots(table, spec, p_max, policy=policy).value
+        full = fuse_table(table, spec, policy).value
     out = np.zeros((nb, len(table.ticks)))
     for j in range(nb):
         mask = np.ones(nb, dtype=bool)
         mask[j] = False
-        out[j] = np.abs(full - fuse_slots(table, spec, p_max, include=mask, policy=policy).value)
+        out[j] = np.abs(full - fuse_table(table, spec, policy, include=mask).value)
     return out
+
+
+def shapley_table(table: LiveTable, spec: EffectorSpec, policy: Policy) -> np.ndarray:
+    """Exact Shapley values by one run of the batch form per coalition (masks)."""
+    nb = len(table.behaviors)
+    values = np.vstack([fuse_table(table, spec, policy, include=m).value
+                        for m in coalitions(nb)])  # fmt: skip
+    phi: np.ndarray = shapley_matrix(nb) @ closeness(values)
+    return phi
 
 
 def _subset_sums(x: np.ndarray) -> np.ndarray:

@@ -11,21 +11,25 @@ counts), else tick by tick beside the generic engine (``generic``).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from bbs_replay.policies import Policy, Shares, get_policy
-from bbs_replay.policies.batch import SlotTable
+from bbs_replay.policies.batch import LiveTable, SlotTable
 from bbs_replay.records import Mode
 from bbs_replay.replay import (
     Prepared,
     Replayed,
-    fuse_slots,
+    fuse_table,
     generic_ticks,
     replay_prepared,
-    uses_batch,
 )
+from bbs_replay.replay import live_table as build_live_table
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -85,34 +89,57 @@ def tick_weights(
     outputs are computed too (the replayer's, at the logged ticks)."""
     pol = resolve(policy)
     attr = pol.attributes
-    if uses_batch(pol, prep.supersede) and attr.equation1:
+    if on_slots(prep, pol):
         table = slot_table(prep, effector)
-        rep = fuse_slots(table, prep.specs[effector], prep.p_max, policy=pol)
+        rep = fuse_table(live_table(prep, effector, pol), prep.specs[effector], pol)
         return _tw(prep, effector, pol, attr.on_slots(table, rep.mode, rep.winner), rep, "slots")
     if attr.equation1 and not pol.uses_supersede(prep.supersede):
         sh = _intervals(prep, effector, pol)
-        out = replay_prepared(prep, effector, pol) if outputs else None
+        out = None
+        if outputs and pol.batch is not None:
+            out = fuse_table(live_table(prep, effector, pol), prep.specs[effector], pol)
+        elif outputs:
+            out = replay_prepared(prep, effector, pol)
         return _tw(prep, effector, pol, sh, out, "intervals")
     return _generic(prep, effector, pol)
+
+
+def on_slots(prep: Prepared, pol: Policy) -> bool:
+    """Whether ``pol`` is Equation 1 over one slot per behavior with lifetimes, so that the
+    slot table's vectorized attribution and Shapley values apply."""
+    return (pol.batch is not None and pol.attributes.equation1 and pol.live_rule == "lifetime"
+            and pol.uses_supersede(prep.supersede))  # fmt: skip
 
 
 _TABLES: dict[str, object] = {}
 
 
-def slot_table(prep: Prepared, effector: str) -> SlotTable:
-    """``prep.slot_table(effector)``, kept for the latest prepared log (several analyses use
-    the same table; it depends on the votes, groups and ticks only)."""
-    key = (id(prep.arrays), id(prep.groups), id(prep.ticks))
-    if _TABLES.get("key") != key:
+def _cached(prep: Prepared, key: tuple[object, ...], build: Callable[[], T]) -> T:
+    """Tables kept for the latest prepared log: several analyses and policies use the same
+    table, which depends on the votes, groups and ticks (and the live rule) only."""
+    pkey = (id(prep.arrays), id(prep.groups), id(prep.ticks))
+    if _TABLES.get("key") != pkey:
         _TABLES.clear()
-        _TABLES["key"] = key
+        _TABLES["key"] = pkey
         _TABLES["refs"] = (prep.arrays, prep.groups, prep.ticks)  # keep the ids alive
     tables = _TABLES.setdefault("tables", {})
     assert isinstance(tables, dict)
-    if effector not in tables:
-        tables[effector] = prep.slot_table(effector)
-    table: SlotTable = tables[effector]
-    return table
+    if key not in tables:
+        tables[key] = build()
+    out: T = tables[key]
+    return out
+
+
+def slot_table(prep: Prepared, effector: str) -> SlotTable:
+    """``prep.slot_table(effector)``, shared (see :func:`_cached`)."""
+    return _cached(prep, ("slots", effector), lambda: prep.slot_table(effector))
+
+
+def live_table(prep: Prepared, effector: str, pol: Policy) -> LiveTable:
+    """The effector's live table under ``pol``'s live rule and supersede, shared by every
+    policy with the same ones (see :func:`_cached`)."""
+    key = ("live", effector, pol.live_rule, pol.uses_supersede(prep.supersede))
+    return _cached(prep, key, lambda: build_live_table(prep, effector, pol))
 
 
 def _intervals(prep: Prepared, effector: str, pol: Policy) -> Shares:

@@ -14,7 +14,8 @@ from analyzers import shapley
 from analyzers.influence import analyze_effector, influence
 from analyzers.shapley import coalitions, shapley_matrix, shapley_slots
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
-from bbs_replay.replay import WhatIf, fuse_slots, prepare, replay_log
+from bbs_replay.policies import get_policy
+from bbs_replay.replay import WhatIf, fuse_table, live_table, prepare, replay_log
 from bbs_replay.runlog import RunLog, from_memory
 
 TOL = 1e-9
@@ -57,9 +58,10 @@ def _check_efficiency(log: RunLog) -> None:
     for eff in prep.specs:
         ei = analyze_effector(prep, eff, "weighted")
         assert ei.phi is not None
-        table = prep.slot_table(eff)
+        weighted = get_policy("weighted")
+        table = live_table(prep, eff, weighted)
         nb = len(table.behaviors)
-        empty = fuse_slots(table, prep.specs[eff], prep.p_max, include=np.zeros(nb, bool)).value
+        empty = fuse_table(table, prep.specs[eff], weighted, include=np.zeros(nb, bool)).value
         logged = log.outputs.filter(log.outputs["effector"] == eff)["value"].to_numpy()
         np.testing.assert_allclose(ei.phi.sum(axis=0), np.abs(logged - empty), rtol=0, atol=TOL)
 
@@ -90,7 +92,10 @@ def test_shapley_matches_brute_force_over_coalitions(
     table = prep.slot_table("out")
     spec = prep.specs["out"]
     nb = len(table.behaviors)
-    values = np.vstack([fuse_slots(table, spec, prep.p_max, include=m).value
+    weighted = get_policy("weighted")
+    lt = live_table(prep, "out", weighted)
+    assert lt.behaviors == table.behaviors
+    values = np.vstack([fuse_table(lt, spec, weighted, include=m).value
                         for m in coalitions(nb)])  # fmt: skip
     values = -np.abs(values - values[-1])  # the closeness game
     expected = np.zeros((nb, values.shape[1]))

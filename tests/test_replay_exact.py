@@ -1,5 +1,6 @@
-"""Replaying a run under its own policy reproduces every live output bit for bit, with the
-generic engine (the live code) and the batch engine (vectorized ``weighted``)."""
+"""Replaying a run under its own policy reproduces every live output bit for bit, with every
+engine: ``live`` (the live effector's loop), ``generic`` (compiled live sets, the per-tick
+policy) and ``batch`` (every built-in's compiled batch form), and whatever the block size."""
 
 from __future__ import annotations
 
@@ -8,12 +9,14 @@ from typing import Any
 
 import numpy as np
 import polars as pl
+import pytest
 from conftest import Counter, FromFunction
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
-from bbs_replay.replay import compare, replay_log
+from bbs_replay.policies import available
+from bbs_replay.replay import ENGINES, compare, prepare, replay_effector, replay_log
 from bbs_replay.runlog import RunLog, from_memory
 
 P_MAX = 50.0
@@ -29,7 +32,10 @@ def agents(draw: st.DrawFn) -> tuple[Agent, int]:
             [
                 "weighted",
                 "weighted",
+                "weighted_accumulate",
                 "consume_once",
+                "plain_mean",
+                "priority_wta",
                 "wta_incumbent",
                 "decay",
                 "weighted_median",
@@ -124,55 +130,90 @@ def test_replay_under_the_live_policy_reproduces_every_output_bit_for_bit(
 ) -> None:
     agent, seed = case
     log = run_log(agent, seed)
-    assert_reproduces(log, "generic")
-    assert_reproduces(log, "auto")
+    for engine in ENGINES:
+        assert_reproduces(log, engine)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def assert_same(a: Any, b: Any) -> None:
+    assert a.value.tobytes() == b.value.tobytes()
+    assert a.mode.tolist() == b.mode.tolist()
+    assert a.winner == b.winner
+    assert a.n_live.tolist() == b.n_live.tolist()
+    assert a.clamped.tolist() == b.clamped.tolist()
+    assert (a.errors, a.first_error) == (b.errors, b.first_error)
+
+
+POLICIES = [p.name for p in available()]
+#: the built-ins with a batch form (all but twist_mux, which reads triggers and readings)
+BATCHED = [p.name for p in available() if p.batch is not None]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(agents())
-def test_the_batch_engine_equals_the_generic_engine_for_weighted(
+def test_every_engine_gives_the_same_bits_under_every_built_in_policy(
     case: tuple[Agent, int],
 ) -> None:
+    """Not only the live policy: each built-in re-fuses the same log (supersede on or off,
+    as drawn) to the same bits in the batch, generic and live engines."""
     agent, seed = case
-    log = run_log(agent, seed)
-    if not log.config.supersede:
-        return
-    gen = replay_log(log, "weighted", engine="generic")
-    bat = replay_log(log, "weighted", engine="batch")
-    for eff in gen:
-        g, b = gen[eff], bat[eff]
-        assert b.engine == "batch" and g.engine == "generic"
-        assert g.value.tobytes() == b.value.tobytes()
-        assert g.mode.tolist() == b.mode.tolist()
-        assert g.winner == b.winner
-        assert g.n_live.tolist() == b.n_live.tolist()
-        assert g.clamped.tolist() == b.clamped.tolist()
-        assert g.errors == b.errors == 0
+    log = run_log(agent, seed, duration_s=2.0)
+    prep = prepare(log)
+    for policy in POLICIES:
+        ref = replay_log(log, policy, engine="live", prepared=prep)
+        batch = ("batch",) if policy in BATCHED else ()
+        for engine in (*batch, "generic"):
+            got = replay_log(log, policy, engine=engine, prepared=prep)
+            for eff in ref:
+                assert got[eff].engine == engine
+                assert_same(got[eff], ref[eff])
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(agents(), st.integers(1, 40))
-def test_the_batch_engine_is_the_same_whatever_its_block_size(
-    case: tuple[Agent, int], block: int
+@given(agents(), st.integers(1, 40), st.sampled_from(BATCHED))
+def test_the_engines_are_the_same_whatever_their_block_size(
+    case: tuple[Agent, int], block: int, policy: str
 ) -> None:
+    """Blocks carry the live sets (slots, held votes) and a policy's state (the incumbent)
+    from one block to the next."""
     import bbs_replay.replay.batch as replay_mod
+    import bbs_replay.replay.generic as generic_mod
 
     agent, seed = case
     log = run_log(agent, seed, duration_s=2.0)
-    if not log.config.supersede:
-        return
-    whole = replay_log(log, "weighted", engine="batch")
+    ref = replay_log(log, policy, engine="live")
     saved = replay_mod.BLOCK_TICKS
-    replay_mod.BLOCK_TICKS = block
+    replay_mod.BLOCK_TICKS = generic_mod.BLOCK_TICKS = block
     try:
-        blocked = replay_log(log, "weighted", engine="batch")
+        got = {e: replay_log(log, policy, engine=e) for e in ("batch", "generic")}
     finally:
-        replay_mod.BLOCK_TICKS = saved
-    for eff in whole:
-        assert whole[eff].value.tobytes() == blocked[eff].value.tobytes()
-        assert whole[eff].winner == blocked[eff].winner
-        assert whole[eff].mode.tolist() == blocked[eff].mode.tolist()
-        assert whole[eff].clamped.tolist() == blocked[eff].clamped.tolist()
+        replay_mod.BLOCK_TICKS = generic_mod.BLOCK_TICKS = saved
+    for eff in ref:
+        assert_same(got["batch"][eff], ref[eff])
+        assert_same(got["generic"][eff], ref[eff])
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(agents(), st.sampled_from(BATCHED), st.integers(0, 2**10))
+def test_a_coalition_over_the_shared_live_table_is_a_replay_of_its_votes_alone(
+    case: tuple[Agent, int], policy: str, bits: int
+) -> None:
+    """``fuse_table`` with a behavior mask (leave-one-out, Shapley) gives the bits of a
+    replay of only those behaviors' votes."""
+    import numpy as np
+
+    from bbs_replay.policies import get_policy
+    from bbs_replay.replay import fuse_table, live_table, replay_prepared
+
+    agent, seed = case
+    log = run_log(agent, seed, duration_s=2.0)
+    prep = prepare(log)
+    pol = get_policy(policy)
+    for eff in prep.specs:
+        table = live_table(prep, eff, pol)
+        mask = np.array([(bits >> j) & 1 == 1 for j in range(len(table.behaviors))], dtype=bool)
+        keep = [b for b, m in zip(table.behaviors, mask.tolist(), strict=True) if m]
+        ref = replay_prepared(prep, eff, pol, behaviors=keep, engine="live")
+        assert_same(fuse_table(table, prep.specs[eff], pol, include=mask), ref)
 
 
 def test_an_overflowing_weighted_mean_is_idle_in_both_engines_as_live() -> None:
@@ -188,9 +229,73 @@ def test_an_overflowing_weighted_mean_is_idle_in_both_engines_as_live() -> None:
     log = from_memory(sink)
     assert set(log.outputs["mode"]) == {"IDLE"} and set(log.outputs["value"]) == {0.25}
     assert sum(e.kind == "fault" for e in sink.events) == 10
-    gen = replay_log(log, "weighted", engine="generic")["e0"]
-    bat = replay_log(log, "weighted", engine="batch")["e0"]
-    for rep in (gen, bat):
+    reps = [replay_log(log, "weighted", engine=e)["e0"] for e in ("live", "generic", "batch")]
+    for rep in reps:
         assert rep.value.tobytes() == log.outputs["value"].to_numpy().tobytes()
         assert set(rep.mode.tolist()) == {4} and rep.errors == 10
-    assert bat.first_error == gen.first_error and "returned nan" in (gen.first_error or "")
+        assert rep.first_error == reps[0].first_error
+    assert "returned nan" in (reps[0].first_error or "")
+
+
+def test_a_tick_the_kernel_defers_is_fused_by_the_per_tick_policy(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """damn with a vote at 1e300 on an unbounded effector: the grid index exceeds 2**52, so
+    the kernel defers those ticks to the per-tick policy (Python's exact integers, which
+    here overflow: the same error as live); decay with an age beyond 2**52 ns likewise.
+    Same bits and errors as the live engine."""
+    import numpy as np
+
+    import bbs_replay.replay.batch as replay_mod
+    from bbs_replay import Vote, get_policy
+    from bbs_replay.runlog import EffectorSpec, votes_frame
+
+    deferred: list[int] = []
+    real = replay_mod.per_tick
+
+    def spy(*args: Any) -> None:
+        deferred.append(args[2])
+        real(*args)
+
+    monkeypatch.setattr(replay_mod, "per_tick", spy)
+    day = 86_400 * 10**9
+    cases = {
+        "damn": [Vote("big", "e", 1e300, 2.0, 10**9, 0, 0, 0),
+                 Vote("small", "e", -1.0, 1.0, 10**9, 0, 0, 1)],
+        "decay": [Vote("old", "e", 3.0, 2.0, 2**62, 0, 0, 0),
+                  Vote("new", "e", -1.0, 1.0, 2**62, 60 * day, 60 * day, 1)],
+    }  # fmt: skip
+    for policy, votes in cases.items():
+        cols = {k: [getattr(x, k) for x in votes] for k in ("behavior", "effector", "value",
+                "priority", "lifetime_ns", "cast_ns", "arrival_ns", "seq")}  # fmt: skip
+        frame = votes_frame(cols)
+        ticks = np.array([0, 10**8, 60 * day, 60 * day + 10**8], dtype=np.int64)
+        spec = EffectorSpec("e", -np.inf, np.inf, Idle.hold(0.0))
+        pol = get_policy(policy)
+        deferred.clear()
+        runs = [replay_effector(frame, ticks, spec, pol, p_max=P_MAX, supersede=True,
+                                engine=e) for e in ("live", "batch")]  # fmt: skip
+        assert deferred, policy
+        assert_same(runs[1], runs[0])  # the same values, and the same errors where it raises
+
+
+def test_numbas_exp_is_libms_bit_for_bit() -> None:
+    """The kernels' math.exp must be the one CPython calls (numpy's differs in the last
+    bit): decay and damn depend on it."""
+    import math
+
+    import numpy as np
+    from numba import njit
+
+    @njit(cache=False)
+    def exps(a: Any) -> Any:
+        out = np.empty_like(a)
+        for i in range(a.size):
+            out[i] = math.exp(a[i])
+        return out
+
+    rng = np.random.default_rng(0)
+    a = np.concatenate([rng.uniform(-745, 0, 100_000), -rng.exponential(1, 100_000),
+                        rng.normal(0, 3, 100_000)])  # fmt: skip
+    ref = np.array([math.exp(x) for x in a.tolist()])
+    assert exps(a).tobytes() == ref.tobytes()

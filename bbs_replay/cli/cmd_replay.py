@@ -11,7 +11,7 @@ import polars as pl
 
 from ..errors import BBSError
 from ..policies import Policy, get_policy, logged_policy
-from ..replay import OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, series
+from ..replay import ENGINES, OPEN_LOOP_NOTE, WhatIf, compare, prepare, replay_log, series
 from ..runlog import RunLog
 from ..timeutil import to_seconds
 from . import main
@@ -101,10 +101,11 @@ def run_replay(
 )
 @click.option(
     "--engine",
-    type=click.Choice(["auto", "generic", "batch"]),
+    type=click.Choice(list(ENGINES)),
     default="auto",
     show_default=True,
-    help="Fusion engine (both give the same bits).",
+    help="Fusion engine: batch (compiled), generic (per-tick policy), live (the live loop); "
+    "all give the same bits.",
 )
 @format_option()
 @output_option()

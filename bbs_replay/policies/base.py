@@ -52,8 +52,9 @@ class Policy:
     one slot per behavior on or off; ``None`` follows the run's setting.
 
     ``attribution`` says which votes produced the output at a tick (``None``: the generic
-    one, and reports say so). ``batch`` is the policy's vectorized form over a slot table
-    (one slot per behavior, lifetimes), bit-identical to ``fuse``; ``None`` when it has none.
+    one, and reports say so). ``batch`` is the policy's vectorized form over the live sets
+    of a block of ticks (:class:`~bbs_replay.policies.batch.LiveTable`, built by the policy's
+    own live rule and supersede), bit-identical to ``fuse``; ``None`` when it has none.
     """
 
     name: str
@@ -73,13 +74,9 @@ class Policy:
         return run_supersede if self.supersede is None else self.supersede
 
     def batchable(self, run_supersede: bool) -> bool:
-        """Whether the batch form applies under the run's supersede setting (it works on one
-        slot per behavior with lifetimes)."""
-        return (
-            self.batch is not None
-            and self.uses_supersede(run_supersede)
-            and self.live_rule == "lifetime"
-        )
+        """Whether the batch form applies under the run's supersede setting: whenever there
+        is one (its live table is built by the policy's own live rule and supersede)."""
+        return self.batch is not None
 
     @property
     def attributes(self) -> Attribution:

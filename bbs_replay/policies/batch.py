@@ -1,22 +1,30 @@
-"""Policies' vectorized forms: fusion of many ticks at once over a slot table.
+"""Policies' vectorized forms: fusion of many ticks at once.
 
-With one slot per behavior (supersede) and lifetimes, the live set of every tick is a column
-of a (behaviors x ticks) :class:`SlotTable`, which the batch engine
-(``bbs_replay.replay.batch``) gathers from a log. A policy's batch form fuses blocks of its
-columns and must give the bits of its per-tick ``fuse``: for ``weighted`` the sums run row by
-row in behavior-name order, the scalar loop's order. numpy's own reductions (``sum``) are not
-used for the sums: their pairwise order would change the last bits.
+A batch form fuses a block of ticks of one effector from a :class:`LiveTable`: each tick's
+live votes (by the policy's own live rule and supersede setting) as rows of the effector's
+vote columns, in summation order (behavior, arrival, seq), the order ``LiveSet.live`` gives.
+:class:`LiveWalker` builds the tables block after block (the live-set bookkeeping of
+``fusion.LiveSet``, compiled), so memory stays bounded whatever the run's length. A batch form
+must give the bits of the policy's per-tick ``fuse``; where it cannot for some tick it sets
+``out.defer[i]`` and the engine calls the per-tick policy there.
+
+The built-ins' batch forms call the compiled kernels of ``kernels.py`` (numba; see there why
+they exist and why they give the same bits). numpy's own reductions (``sum``) are not used
+for sums anywhere here: their pairwise order would change the last bits.
+
+:class:`SlotTable` is the dense (behaviors x ticks) view of a supersede live set, which the
+analyzers use for attribution, statistics and Shapley values.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
-from ..records import Mode
+from ..fusion import FuseContext
+from ..vote import Vote
 
 
 @dataclass
@@ -43,26 +51,137 @@ class SlotTable:
 
 
 @dataclass
+class LiveTable:
+    """One effector's live sets at a block of ticks, in CSR form: the live votes at tick
+    ``ticks[i]`` are the rows ``rows[start[i]:start[i+1]]`` of the vote columns, in summation
+    order. The columns (``behavior``: a row of ``behaviors``, which are in name order;
+    ``value``, ``priority``, ``lifetime``, ``cast``, ``arrival``, ``seq``) hold the effector's
+    votes in ``(arrival, seq)`` order, so a larger row is a later arrival. ``p_max``, ``lo``,
+    ``hi`` are the fusion context's."""
+
+    effector: str
+    behaviors: list[str]
+    ticks: np.ndarray
+    start: np.ndarray
+    rows: np.ndarray
+    behavior: np.ndarray
+    value: np.ndarray
+    priority: np.ndarray
+    lifetime: np.ndarray
+    cast: np.ndarray
+    arrival: np.ndarray
+    seq: np.ndarray
+    p_max: float
+    lo: float = -np.inf
+    hi: float = np.inf
+    _votes: dict[int, Vote] = field(default_factory=dict, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.ticks)
+
+    def vote(self, row: int) -> Vote:
+        """The :class:`Vote` of a row (built once)."""
+        v = self._votes.get(row)
+        if v is None:
+            v = Vote(self.behaviors[int(self.behavior[row])], self.effector,
+                     float(self.value[row]), float(self.priority[row]),
+                     int(self.lifetime[row]), int(self.cast[row]), int(self.arrival[row]),
+                     int(self.seq[row]))  # fmt: skip
+            self._votes[row] = v
+        return v
+
+    def live(self, i: int, include: np.ndarray | None = None) -> list[Vote]:
+        """The live votes at tick ``i`` (of the included behaviors), in summation order."""
+        rows = self.rows[self.start[i] : self.start[i + 1]].tolist()
+        if include is not None:
+            rows = [r for r in rows if include[self.behavior[r]]]
+        return [self.vote(r) for r in rows]
+
+    def context(self, i: int, state: dict[str, Any]) -> FuseContext:
+        return FuseContext(int(self.ticks[i]), self.p_max, self.effector, self.lo, self.hi,
+                           state)  # fmt: skip
+
+
+class LiveWalker:
+    """The live-set bookkeeping of :class:`~bbs_replay.fusion.LiveSet`, compiled, block by
+    block: :meth:`table` gives the :class:`LiveTable` of the next ticks and keeps the held
+    votes for the block after. ``supersede`` and ``consume_once`` as in ``LiveSet``.
+    ``columns`` may hold several effectors' votes: ``rows`` (default: all) are this
+    effector's, in ``(arrival, seq)`` order, as are the columns."""
+
+    def __init__(
+        self,
+        effector: str,
+        behaviors: list[str],
+        columns: dict[str, np.ndarray],
+        rows: np.ndarray | None = None,
+        *,
+        p_max: float,
+        lo: float,
+        hi: float,
+        supersede: bool,
+        consume_once: bool,
+    ) -> None:
+        self.effector, self.behaviors = effector, behaviors
+        self.cols = {k: np.ascontiguousarray(v) for k, v in columns.items()}
+        n = len(self.cols["arrival"])
+        self.sel = np.arange(n, dtype=np.int64) if rows is None else np.ascontiguousarray(
+            rows, dtype=np.int64)  # fmt: skip
+        self.p_max, self.lo, self.hi = p_max, lo, hi
+        self.supersede, self.consume_once = supersede, consume_once
+        self.k = 0
+        self.slots = np.full(len(behaviors), -1, dtype=np.int64)
+        self.queue = np.empty((len(behaviors), 16), dtype=np.int64)
+        self.qn = np.zeros(len(behaviors), dtype=np.int64)
+
+    def table(self, ticks: np.ndarray) -> LiveTable:
+        from . import kernels
+
+        c = self.cols
+        t = np.ascontiguousarray(ticks, dtype=np.int64)
+        if self.supersede:
+            start, rows, self.k = kernels.live_supersede(
+                t, self.sel, c["arrival"], c["lifetime"], c["behavior"], self.k, self.slots,
+                self.consume_once)  # fmt: skip
+        else:
+            start, rows, self.k, self.queue = kernels.live_every(
+                t, self.sel, c["arrival"], c["lifetime"], c["behavior"], self.k, self.queue,
+                self.qn, self.consume_once)  # fmt: skip
+        return LiveTable(self.effector, self.behaviors, t, start, rows, c["behavior"],
+                         c["value"], c["priority"], c["lifetime"], c["cast"], c["arrival"],
+                         c["seq"], self.p_max, self.lo, self.hi)  # fmt: skip
+
+
+@dataclass
 class BlockOut:
-    """Where a batch form writes its answer for a block of ticks: the unclamped value, the
-    mode, the live count and the row of the named winner (-1 for none), per tick."""
+    """Where a batch form writes its answer for the ticks of a block: the policy's value
+    before the idle rule and the clamp (any value at idle ticks), the mode, the live count,
+    the behavior row of the named winner (-1 for none), and ``defer``: ticks the form leaves
+    to the per-tick policy."""
 
     raw: np.ndarray
     mode: np.ndarray
     n_live: np.ndarray
-    winner_row: np.ndarray
+    winner: np.ndarray
+    defer: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> BlockOut:
+        return cls(np.empty(n), np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64),
+                   np.empty(n, dtype=np.int64), np.zeros(n, dtype=bool))  # fmt: skip
 
 
 class BatchFn(Protocol):
+    """A policy's batch form: fuse every tick of ``table``, counting only the behaviors
+    where ``include`` (a bool per behavior row) is true, into ``out``. ``state`` is the
+    caller's dict for this effector and run (carried from block to block), as ``ctx.state``
+    is for the per-tick form."""
+
     def __call__(
-        self,
-        table: SlotTable,
-        cols: slice,
-        p_max: float,
-        include: np.ndarray | None,
-        out: BlockOut,
-        /,
+        self, table: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut, /
     ) -> None: ...
+
+
 
 
 def override_key(live: np.ndarray, priority: np.ndarray, key: np.ndarray, p_max: float) -> Any:
@@ -78,58 +197,91 @@ def np_bound(x: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
     return np.where(x < lo, lo, np.where(x > hi, hi, x))
 
 
-def weighted_block(
-    table: SlotTable,
-    cols: slice,
-    p_max: float,
-    include: np.ndarray | None,
-    out: BlockOut,
+
+
+# --------------------------------------------------------------------------- the built-ins
+
+
+def _args(t: LiveTable, include: np.ndarray) -> tuple[np.ndarray, ...]:
+    return t.start, t.rows, t.behavior, t.value
+
+
+def _outs(out: BlockOut) -> tuple[np.ndarray, ...]:
+    return out.raw, out.mode, out.n_live, out.winner, out.defer
+
+
+def weighted_batch(t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut) -> None:
+    """``weighted`` (and ``weighted_accumulate``, ``consume_once``: the same rule on their own
+    live sets)."""
+    from . import kernels
+
+    kernels.weighted(*_args(t, include), t.priority, include, t.p_max, *_outs(out))
+
+
+def rate_normalized_batch(
+    t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut
 ) -> None:
-    """``weighted`` over the ticks ``cols`` of a slot table, bit-identical to the scalar
-    policy. ``include`` (a bool per behavior) fuses as if only those behaviors had voted."""
-    val, pri = table.value[:, cols], table.priority[:, cols]
-    live = table.live[:, cols] if include is None else table.live[:, cols] & include[:, None]
-    n = val.shape[1]
-    nb = val.shape[0]
+    from . import kernels
 
-    # 1. override: the live p_max vote with the largest (arrival, seq)
-    key = override_key(live, pri, table.src[:, cols], p_max)
-    any_over = (key >= 0).any(axis=0)
-    over_val = np.zeros(n)
-    hit = np.flatnonzero(any_over)
-    if hit.size:  # only the override ticks need the comparison
-        w = key[:, hit].argmax(axis=0)
-        out.winner_row[cols][hit] = w
-        over_val[hit] = val[w, hit]
+    kernels.rate_normalized(*_args(t, include), t.priority, include, t.p_max,
+                            len(t.behaviors), *_outs(out))  # fmt: skip
 
-    # 2. fused / 3. fallback: sums row by row in behavior order, as the scalar loop adds
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # NaN: see the engine
-        pos = live & (pri > 0.0)
-        pv = np.where(pos, pri * val, 0.0)
-        pw = np.where(pos, pri, 0.0)
-        lv = np.where(live, val, 0.0)
-        num = np.zeros(n)
-        den = np.zeros(n)
-        tot = np.zeros(n)
-        for j in range(nb):  # in place, row after row: the scalar loop's order
-            np.add(num, pv[j], out=num)
-            np.add(den, pw[j], out=den)
-            np.add(tot, lv[j], out=tot)
-        # The bounds may come from numpy's reductions: of equal minima only 0.0 and -0.0 differ
-        # in bits, and a mean of values >= ±0 is never < 0 (nor one of values <= ±0 > 0), so a
-        # zero bound never changes the result.
-        lo_p = np.where(pos, val, math.inf).min(axis=0, initial=math.inf)
-        hi_p = np.where(pos, val, -math.inf).max(axis=0, initial=-math.inf)
-        lo_a = np.where(live, val, math.inf).min(axis=0, initial=math.inf)
-        hi_a = np.where(live, val, -math.inf).max(axis=0, initial=-math.inf)
-        nl = live.sum(axis=0).astype(np.int64)
-        has_pos = den > 0.0
-        fused = np_bound(num / den, lo_p, hi_p)
-        mean = np_bound(tot / nl, lo_a, hi_a)
-    md = np.full(n, int(Mode.IDLE), dtype=np.int8)
-    md[nl > 0] = int(Mode.FALLBACK)
-    md[has_pos] = int(Mode.FUSED)
-    md[any_over] = int(Mode.OVERRIDE)
-    out.raw[cols] = np.where(any_over, over_val, np.where(has_pos, fused, mean))
-    out.mode[cols] = md
-    out.n_live[cols] = nl
+
+def plain_mean_batch(
+    t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut
+) -> None:
+    from . import kernels
+
+    kernels.plain_mean(*_args(t, include), include, *_outs(out))
+
+
+def priority_wta_batch(
+    t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut
+) -> None:
+    from . import kernels
+
+    kernels.priority_wta(*_args(t, include), t.priority, include, t.p_max, *_outs(out))
+
+
+def wta_incumbent_batch(
+    t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut
+) -> None:
+    """The incumbent is kept in ``state`` as a behavior row, from block to block."""
+    from . import kernels
+
+    inc = np.array([state.get("incumbent_row", -1)], dtype=np.int64)
+    kernels.wta_incumbent(*_args(t, include), t.priority, include, t.p_max, inc, *_outs(out))
+    state["incumbent_row"] = int(inc[0])
+
+
+def weighted_median_batch(
+    t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut
+) -> None:
+    from . import kernels
+
+    kernels.weighted_median(*_args(t, include), t.priority, include, t.p_max, *_outs(out))
+
+
+def decay_batch(tau_ns: int) -> BatchFn:
+    """``decay`` with time constant ``tau_ns``."""
+
+    def batch(t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut) -> None:
+        from . import kernels
+
+        kernels.decay(*_args(t, include), t.priority, t.arrival, t.ticks, include, t.p_max,
+                      int(tau_ns), *_outs(out))  # fmt: skip
+
+    return batch
+
+
+def damn_batch(step: float, sigma: float, max_candidates: int) -> BatchFn:
+    """``damn`` with candidate spacing ``step`` and kernel width ``sigma``."""
+
+    def batch(t: LiveTable, include: np.ndarray, state: dict[str, Any], out: BlockOut) -> None:
+        from . import kernels
+
+        kernels.damn(*_args(t, include), t.priority, include, t.p_max, float(t.lo),
+                     float(t.hi), float(step), float(sigma), int(max_candidates),
+                     *_outs(out))  # fmt: skip
+
+    return batch

@@ -18,7 +18,16 @@ from ..vote import Vote
 from . import twist_mux as twist_mux  # registers ``twist_mux`` (its own module: locks, params)
 from .attribution import EQUAL, PRIORITY, WINNER, Attribution, winner_first
 from .base import Param, Policy
-from .batch import weighted_block
+from .batch import (
+    damn_batch,
+    decay_batch,
+    plain_mean_batch,
+    priority_wta_batch,
+    rate_normalized_batch,
+    weighted_batch,
+    weighted_median_batch,
+    wta_incumbent_batch,
+)
 from .registry import policy, register
 
 
@@ -76,7 +85,7 @@ def weighted_mean(votes: Sequence[Vote], weights: Sequence[float]) -> float:
     "weighted",
     "the seed's rule: priority-weighted mean, 0-priority only alone, p_max wins",
     attribution=PRIORITY,
-    batch=weighted_block,
+    batch=weighted_batch,
 )
 def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 of the seed with its two special cases (design §2).
@@ -120,6 +129,7 @@ def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     "weighted, no supersede: every live vote counts (fast behaviors over-count)",
     supersede=False,
     attribution=PRIORITY,
+    batch=weighted_batch,
 )
 def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 with lifetimes but without supersede: every live vote counts, several per
@@ -134,6 +144,7 @@ def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     live_rule="consume_once",
     supersede=False,
     attribution=PRIORITY,
+    batch=weighted_batch,
 )
 def consume_once(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 over the votes that arrived since the previous tick, each used once and
@@ -190,6 +201,7 @@ def _rate_attribution(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) ->
         "votes, normalized",
         winner_first(_rate_attribution),
     ),
+    batch=rate_normalized_batch,
 )
 def rate_normalized(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Lifetimes without supersede, but every behavior weighs its mean priority whatever its
@@ -204,7 +216,10 @@ def rate_normalized(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
 
 
 @policy(
-    "plain_mean", "the unweighted mean of every live vote, priorities ignored", attribution=EQUAL
+    "plain_mean",
+    "the unweighted mean of every live vote, priorities ignored",
+    attribution=EQUAL,
+    batch=plain_mean_batch,
 )
 def plain_mean_policy(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The mean of all live values; priorities, and so overrides and the zero-priority rule,
@@ -223,6 +238,7 @@ def _highest(live: Sequence[Vote]) -> Vote:
     "priority_wta",
     "winner takes all: the highest-priority live vote alone, the latest on ties",
     attribution=WINNER,
+    batch=priority_wta_batch,
 )
 def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The live vote of highest priority decides alone; ties go to the latest arrival
@@ -240,6 +256,7 @@ def priority_wta(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     "wta_incumbent",
     "winner takes all with hysteresis: the winner holds until it expires",
     attribution=WINNER,
+    batch=wta_incumbent_batch,
 )
 def wta_incumbent(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Like ``priority_wta``, but the current winner keeps control while it has a live vote
@@ -314,6 +331,7 @@ def _median_attribution(live: Sequence[Vote], ctx: FuseContext, fusion: Fusion) 
         "middle votes when it falls between them)",
         winner_first(_median_attribution),
     ),
+    batch=weighted_median_batch,
 )
 def weighted_median(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """The seed's special cases, but the counted votes combine by their symmetric
@@ -361,6 +379,7 @@ def make_decay(settings: Mapping[str, float | int]) -> Policy:
             "the override winner, else each counted vote's p * exp(-age/tau), normalized",
             winner_first(weights),
         ),
+        batch=decay_batch(tau),
         params=(Param("tau", "duration", DECAY_TAU_NS, "the time constant of the decay"),),
         configure=make_decay,
     )  # fmt: skip
@@ -441,6 +460,7 @@ def make_damn(settings: Mapping[str, float | int]) -> Policy:
             "candidate, normalized",
             winner_first(weights),
         ),
+        batch=damn_batch(step, sigma, DAMN_MAX_CANDIDATES),
         params=(
             Param("step", "float", DAMN_STEP, "candidate spacing (effector units)"),
             Param("sigma", "float", DAMN_SIGMA, "kernel standard deviation (effector units)"),

@@ -9,16 +9,17 @@ grouped columns), ``generic`` and ``batch`` (the two engines, same bits), ``engi
 place that chooses between them), ``compare`` (against the live outputs).
 """
 
-from .batch import BLOCK_TICKS, fuse_slots
+from .batch import BLOCK_TICKS, fuse_table, live_table
 from .compare import OPEN_LOOP_NOTE, compare, outputs_frame, series
-from .engine import Engine, replay_effector, replay_log, replay_prepared, uses_batch
-from .generic import Tick, generic_ticks
+from .engine import ENGINES, Engine, replay_effector, replay_log, replay_prepared, uses_batch
+from .generic import Tick, generic_ticks, replay_generic, replay_live
 from .prepare import EffectorEnv, Prepared, Ticks, VoteArrays, effector_env, prepare, slot_table
 from .result import Replayed
 from .whatif import WhatIf, WhatIfError
 
 __all__ = [
     "BLOCK_TICKS",
+    "ENGINES",
     "OPEN_LOOP_NOTE",
     "EffectorEnv",
     "Engine",
@@ -31,11 +32,14 @@ __all__ = [
     "WhatIfError",
     "compare",
     "effector_env",
-    "fuse_slots",
+    "fuse_table",
     "generic_ticks",
+    "live_table",
     "outputs_frame",
     "prepare",
     "replay_effector",
+    "replay_generic",
+    "replay_live",
     "replay_log",
     "replay_prepared",
     "series",

@@ -1,10 +1,13 @@
 """The one place that chooses an engine, and the replay of whole logs.
 
-- the **generic** engine (``generic.py``) serves every policy, tick by tick;
-- the **batch** engine (``batch.py``) serves a policy that has a batch form, with one slot
-  per behavior and lifetimes (:meth:`~bbs_replay.policies.Policy.batchable`).
+- the **batch** engine (``batch.py``) serves a policy that has a batch form
+  (:meth:`~bbs_replay.policies.Policy.batchable`: every built-in), under any live rule and
+  supersede setting;
+- the **generic** engine (``generic.py``) serves every policy: compiled live sets, the
+  policy's per-tick function once per tick (a user's own policy without a batch form);
+- the **live** engine (``generic.py``) is the live effector's own loop, the reference.
 
-Both give the same bits. :func:`replay_effector` decides between them; the analyzers ask it
+All give the same bits. :func:`replay_effector` decides between them; the analyzers ask it
 for "this effector under this policy, with only these behaviors" (``groups`` from
 :meth:`Prepared.only`) without preparing the log again.
 """
@@ -20,22 +23,14 @@ import polars as pl
 from ..errors import ConfigError
 from ..policies import Policy, get_policy
 from ..runlog import EffectorSpec, RunLog
-from .batch import fuse_slots
-from .generic import replay_generic
-from .prepare import (
-    EffectorEnv,
-    Prepared,
-    Ticks,
-    VoteArrays,
-    group_rows,
-    prepare,
-    rows_of,
-    slot_table,
-)
+from .batch import replay_batch
+from .generic import replay_generic, replay_live
+from .prepare import EffectorEnv, Prepared, Ticks, VoteArrays, prepare
 from .result import Replayed
 from .whatif import WhatIf
 
-Engine = Literal["auto", "generic", "batch"]
+Engine = Literal["auto", "generic", "batch", "live"]
+ENGINES: tuple[Engine, ...] = ("auto", "generic", "batch", "live")
 
 
 def uses_batch(policy: Policy, supersede: bool, engine: Engine = "auto") -> bool:
@@ -57,25 +52,38 @@ def replay_effector(
     supersede: bool,
     engine: Engine = "auto",
     groups: Mapping[int, np.ndarray] | None = None,
+    rows: np.ndarray | None = None,
+    include: Sequence[str] | None = None,
     env: EffectorEnv | None = None,
 ) -> Replayed:
     """Re-fuse one effector's ``votes`` (sorted by ``(arrival_ns, seq)``) at ``ticks``.
 
-    ``groups`` (behavior code to row indices into ``votes``, rows in order) lets the caller
-    pass votes of several effectors and select this one's, or some behaviors' only, without
-    copying. ``env`` is what the policy may read besides the votes (the generic engine
-    passes it on; batch forms read votes only)."""
+    ``rows`` (this effector's rows of ``votes``, in order) or ``groups`` (behavior code to
+    rows) let the caller pass votes of several effectors and select this one's without
+    copying; ``include`` keeps only those behaviors' votes, as if the others had not voted.
+    ``env`` is what the policy may read besides the votes (batch forms read votes only; the
+    generic engine passes on its configuration and ranks, and for an effector whose policy
+    reads triggers or sensor readings the live engine walks the ticks)."""
     if isinstance(votes, pl.DataFrame):
         votes = VoteArrays.from_frame(votes, spec.name)
+    if rows is None:
+        rows = rows_of_groups(groups) if groups is not None else np.arange(len(votes))
+    if include is not None:
+        keep = np.zeros(len(votes.names), dtype=bool)
+        keep[[k for k, b in enumerate(votes.names) if b in set(include)]] = True
+        rows = rows[keep[votes.behavior[rows]]]
     if uses_batch(policy, supersede, engine):
-        if groups is None:
-            groups = group_rows(votes.behavior, len(votes.names))
-        return fuse_slots(slot_table(votes, groups, ticks, spec.name), spec, p_max,
-                          policy=policy)  # fmt: skip
-    if groups is not None:
-        votes = rows_of(votes, groups, spec.name)
-    return replay_generic(votes, ticks, spec, policy, p_max=p_max,
-                          supersede=policy.uses_supersede(supersede), env=env)  # fmt: skip
+        return replay_batch(votes, ticks, spec, policy, p_max=p_max, supersede=supersede,
+                            rows=rows)  # fmt: skip
+    own = votes.take(rows, spec.name)
+    reads = env is not None and (env.event_driven or bool(env.readings))
+    fn = replay_live if engine == "live" or reads else replay_generic
+    return fn(own, ticks, spec, policy, p_max=p_max,
+              supersede=policy.uses_supersede(supersede), env=env)  # fmt: skip
+
+
+def rows_of_groups(groups: Mapping[int, np.ndarray]) -> np.ndarray:
+    return np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
 
 
 def replay_prepared(
@@ -88,10 +96,10 @@ def replay_prepared(
 ) -> Replayed:
     """One effector of a prepared log under ``policy``, with only ``behaviors`` voting
     (``None``: all of them)."""
-    groups = prep.groups[effector] if behaviors is None else prep.only(effector, behaviors)
     return replay_effector(prep.arrays, prep.ticks[effector], prep.specs[effector], policy,
                            p_max=prep.p_max, supersede=prep.supersede, engine=engine,
-                           groups=groups, env=prep.env.get(effector))  # fmt: skip
+                           rows=prep.rows_of(effector), include=behaviors,
+                           env=prep.env.get(effector))  # fmt: skip
 
 
 def replay_log(

@@ -1,6 +1,14 @@
-"""The generic engine: walk an effector's ticks as the live effector does, feeding a
-:class:`~bbs_replay.fusion.LiveSet` the votes that have arrived and calling the policy's
-per-tick function, the very code the live effector runs. It serves every policy."""
+"""The per-tick engines, which serve every policy:
+
+- ``generic``: the live sets come from the compiled live walker
+  (:class:`~bbs_replay.policies.batch.LiveWalker`, the bookkeeping of ``LiveSet``
+  vectorized), and the policy's per-tick function is called once per tick, the very
+  function the live effector calls; each vote becomes a :class:`Vote` once. This is how a
+  user's own policy is replayed.
+- ``live``: the live effector's own loop, a :class:`~bbs_replay.fusion.LiveSet` fed the
+  arrived votes tick by tick (:func:`generic_ticks`); the reference the others are checked
+  against, and what the attribution of a policy without a vectorized one walks.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +23,7 @@ from ..policies import Policy
 from ..records import Mode, Reading
 from ..runlog import EffectorSpec
 from ..vote import Vote
+from .batch import BLOCK_TICKS, Collector, finish_all, walker
 from .prepare import EffectorEnv, VoteArrays
 from .result import Replayed
 
@@ -99,6 +108,70 @@ def replay_generic(
     supersede: bool,
     env: EffectorEnv | None = None,
 ) -> Replayed:
+    """The per-tick policy over the live walker's live sets (see the module's doc). Of
+    ``env`` it passes the configuration and ranks (the engine sends an effector whose
+    policy reads triggers or readings to the live engine)."""
+    w = walker(votes, spec, p_max, policy, supersede)
+    n = len(ticks)
+    col = Collector(n, votes.names)
+    built = np.zeros(len(votes), dtype=bool)
+    vote_of: list[Vote | None] = [None] * len(votes)
+    eff = spec.name
+    env = env or EffectorEnv()
+    ctx = FuseContext(0, p_max, eff, spec.lo, spec.hi,
+                      config=env.config.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
+    run = policy.run
+    raws: list[float] = []
+    modes: list[int] = []
+    counts: list[int] = []
+    winners: list[str | None] = []
+    none_at: list[int] = []  # ticks the policy answered no value: the idle rule applies
+    idle_mode = int(Mode.IDLE)
+    for b0 in range(0, n, BLOCK_TICKS):
+        table = w.table(ticks[b0 : b0 + BLOCK_TICKS])
+        need = np.unique(table.rows)
+        need = need[~built[need]]
+        built[need] = True
+        for r, v in zip(need.tolist(), votes.take(need, eff).to_votes(), strict=True):
+            vote_of[r] = v
+        rows, st = table.rows.tolist(), table.start.tolist()
+        for i, t in enumerate(table.ticks.tolist()):
+            live = [vote_of[r] for r in rows[st[i] : st[i + 1]]]
+            counts.append(len(live))
+            ctx.t_ns = t
+            try:
+                f = run(live, ctx)
+            except PolicyError as err:
+                col.error(str(err))
+                f = Fusion(None, Mode.IDLE)
+            if f.value is None:
+                none_at.append(b0 + i)
+                raws.append(0.0)
+                modes.append(idle_mode)
+                winners.append(None)
+            else:
+                raws.append(f.value)
+                modes.append(int(f.mode))
+                winners.append(f.winner)
+    o = col.out
+    o.raw[:] = raws
+    o.mode[:] = modes
+    o.n_live[:] = counts
+    idle = np.zeros(n, dtype=bool)
+    idle[none_at] = True
+    return finish_all(policy.name, spec, ticks, col, "generic", idle, winners)
+
+
+def replay_live(
+    votes: VoteArrays,
+    ticks: np.ndarray,
+    spec: EffectorSpec,
+    policy: Policy,
+    *,
+    p_max: float,
+    supersede: bool,
+    env: EffectorEnv | None = None,
+) -> Replayed:
     n = len(ticks)
     value = np.empty(n, dtype=np.float64)
     mode = np.empty(n, dtype=np.int8)
@@ -116,6 +189,6 @@ def replay_generic(
             errors += 1
             first_error = first_error or tk.error
     return Replayed(policy.name, spec.name, ticks, value, mode, winner, n_live, clamped,
-                    errors, first_error, "generic")  # fmt: skip
+                    errors, first_error, "live")  # fmt: skip
 
 

@@ -201,13 +201,31 @@ class Prepared:
     env: dict[str, EffectorEnv] = field(default_factory=dict)
     #: where the ticks came from: ``"logged"``, ``"arrivals"`` or a period in ns
     tick_source: Ticks = "logged"
+    #: effector -> its rows of ``arrays``, in order (the union of its groups)
+    rows: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def rows_of(self, effector: str) -> np.ndarray:
+        """The effector's rows of ``arrays`` in ``(arrival, seq)`` order."""
+        if effector not in self.rows:
+            g = self.groups[effector]
+            self.rows[effector] = np.sort(np.concatenate([np.zeros(0, np.int64), *g.values()]))
+        return self.rows[effector]
 
     def slot_table(self, effector: str) -> SlotTable:
         return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector)
 
     def votes_of(self, effector: str) -> VoteArrays:
         """The effector's votes alone, in ``(arrival_ns, seq)`` order (a copy)."""
-        return rows_of(self.arrays, self.groups[effector], effector)
+        return self.arrays.take(self.rows_of(effector), effector)
+
+    def own_votes(self, effector: str) -> VoteArrays:
+        """The effector's votes alone (a copy) with behavior codes into
+        :meth:`behaviors_of`, so that behavior rows match the slot table's."""
+        v = self.votes_of(effector)
+        lut = np.zeros(max(1, len(self.arrays.names)), dtype=np.int64)
+        lut[list(self.groups[effector])] = np.arange(len(self.groups[effector]))
+        return VoteArrays(effector, self.behaviors_of(effector), lut[v.behavior], v.value,
+                          v.priority, v.lifetime_ns, v.cast_ns, v.arrival_ns, v.seq)  # fmt: skip
 
     def behaviors_of(self, effector: str) -> list[str]:
         """The behaviors that voted on ``effector``, in name (= summation) order."""
@@ -250,7 +268,8 @@ def prepare(
     nbeh = len(arrays.names)
     # one stable sort by (effector, behavior) gives every effector's behavior groups
     pair_rows = group_rows(eff_codes * nbeh + arrays.behavior, len(eff_names) * nbeh)
-    groups, tick_map = {}, {}
+    eff_rows = group_rows(eff_codes, len(eff_names))  # each effector's rows, in order
+    groups, tick_map, rows = {}, {}, {}
     start = log.start_ns
     end = max(log.end_ns, cfg.start_ns + cfg.duration_ns)  # the run's end (readings too)
     for e in names:
@@ -258,8 +277,9 @@ def prepare(
         logged = out_t[out_rows[code]] if code in out_rows else out_t[:0]  # no tick: empty
         base = eff_names.index(e) * nbeh if e in eff_names else -nbeh
         groups[e] = {k - base: r for k, r in pair_rows.items() if base <= k < base + nbeh}
-        rows = np.concatenate([np.zeros(0, np.int64), *groups[e].values()])
-        tick_map[e] = tick_times(ticks, logged, arrays, rows, start, end)
+        code = eff_names.index(e) if e in eff_names else -1
+        rows[e] = eff_rows.get(code, np.zeros(0, dtype=np.int64))
+        tick_map[e] = tick_times(ticks, logged, arrays, rows[e], start, end)
     return Prepared(
         arrays,
         groups,
@@ -269,5 +289,6 @@ def prepare(
         what_if.supersede if what_if.supersede is not None else cfg.supersede,
         {e: effector_env(log, specs[e]) for e in names},
         ticks,
+        rows,
     )
 

@@ -1,0 +1,681 @@
+"""Compiled kernels (numba) of the built-in policies and of the live-set bookkeeping.
+
+Why a hand-written fast path: a per-tick Python loop re-fuses about 0.3M votes/s, numpy's
+reductions add in pairwise order (other bits than the scalar loop), and numpy's ``exp`` is
+not libm's. These kernels are the per-tick code of ``builtin.py`` written again, statement
+for statement, in compiled form: the same live sets in the same summation order (behavior,
+arrival, seq), the same IEEE operations in the same order, ``math.exp`` from the same libm
+(numba calls it; checked bit for bit by the tests), Python's ``min``/``max``/tuple rules
+spelled out. So they give the bits of the per-tick policies, which the property tests check
+for every policy, live rule and block size. Where a kernel cannot promise that (an integer
+beyond 2**52 that Python would keep exact, a non-finite answer that the per-tick path turns
+into an error message) it *defers* the tick: it sets ``defer[i]`` and the engine calls the
+per-tick policy for that tick alone.
+
+The module is imported lazily (by ``batch.py``), so the live runtime never loads numba.
+Compiled code is cached on disk (``cache=True``): the first call in a fresh environment
+compiles, later processes load it (see ``docs/benchmarks.md`` for the compile time).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+FUSED, OVERRIDE, FALLBACK, IDLE = 1, 2, 3, 4
+EXACT = 2.0**52  # beyond this an int's float is no longer exact: defer to Python
+
+# --------------------------------------------------------------------------- live sets
+
+
+@njit(cache=True)
+def live_supersede(ticks, sel, arrival, lifetime, behavior, k, slots, consume):
+    """One slot per behavior: the newest arrived vote (``slots[j]``, a row or -1); live at
+    ``t`` while ``t < arrival + lifetime`` (``consume``: at the first tick, then emptied).
+    ``sel`` are the effector's rows of the columns, in ``(arrival, seq)`` order; ``k`` the
+    next unread one. Returns the CSR ``start``, ``rows`` (behavior order) and ``k``."""
+    n = ticks.shape[0]
+    nv = sel.shape[0]
+    nb = slots.shape[0]
+    start = np.empty(n + 1, dtype=np.int64)
+    rows = np.empty(max(1, n * nb), dtype=np.int64)
+    e = 0
+    for i in range(n):
+        t = ticks[i]
+        while k < nv and arrival[sel[k]] <= t:
+            r = sel[k]
+            slots[behavior[r]] = r
+            k += 1
+        start[i] = e
+        for j in range(nb):
+            r = slots[j]
+            if r < 0:
+                continue
+            if consume:
+                rows[e] = r
+                e += 1
+                slots[j] = -1
+            elif t >= arrival[r] + lifetime[r]:
+                slots[j] = -1
+            else:
+                rows[e] = r
+                e += 1
+    start[n] = e
+    return start, rows[:e].copy(), k
+
+
+@njit(cache=True)
+def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume):
+    """No supersede: every held vote that is live (``consume``: each vote at the first tick
+    at or after its arrival, then dropped). ``queue[j, :qn[j]]`` are behavior ``j``'s held
+    rows in arrival order, so a tick's live rows come out by (behavior, arrival, seq) as
+    they are read. Returns ``start``, ``rows``, ``k`` and ``queue`` (grown if it had to)."""
+    n = ticks.shape[0]
+    nv = sel.shape[0]
+    nb = qn.shape[0]
+    start = np.empty(n + 1, dtype=np.int64)
+    held = 0
+    for j in range(nb):
+        held += qn[j]
+    rows = np.empty(max(16, n * (held + 4)), dtype=np.int64)
+    e = 0
+    for i in range(n):
+        t = ticks[i]
+        while k < nv and arrival[sel[k]] <= t:
+            r = sel[k]
+            j = behavior[r]
+            if qn[j] == queue.shape[1]:
+                grown = np.empty((nb, 2 * queue.shape[1] + 16), dtype=np.int64)
+                grown[:, : queue.shape[1]] = queue
+                queue = grown
+            queue[j, qn[j]] = r
+            qn[j] += 1
+            held += 1
+            k += 1
+        start[i] = e
+        if e + held > rows.shape[0]:
+            grown1 = np.empty(2 * rows.shape[0] + held, dtype=np.int64)
+            grown1[:e] = rows[:e]
+            rows = grown1
+        for j in range(nb):
+            m = 0
+            for q in range(qn[j]):
+                r = queue[j, q]
+                if consume or t < arrival[r] + lifetime[r]:
+                    queue[j, m] = r
+                    m += 1
+                    rows[e] = r
+                    e += 1
+            held -= qn[j] - m
+            qn[j] = 0 if consume else m
+        if consume:
+            held = 0
+    start[n] = e
+    return start, rows[:e].copy(), k, queue
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+@njit(cache=True, inline="always")
+def _bound(x, lo, hi):
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@njit(cache=True, inline="always")
+def _gather(start, rows, i, behavior, include, buf):
+    m = 0
+    for e in range(start[i], start[i + 1]):
+        r = rows[e]
+        if include[behavior[r]]:
+            buf[m] = r
+            m += 1
+    return m
+
+
+@njit(cache=True, inline="always")
+def _top(buf, m, priority, p_max):
+    """fusion.top_vote: the live p_max vote of largest (arrival, seq), i.e. largest row."""
+    top = -1
+    for q in range(m):
+        r = buf[q]
+        if priority[r] == p_max and r > top:
+            top = r
+    return top
+
+
+@njit(cache=True, inline="always")
+def _plain_mean(buf, m, value):
+    """fusion.plain_mean."""
+    s = 0.0
+    lo = math.inf
+    hi = -math.inf
+    for q in range(m):
+        x = value[buf[q]]
+        s += x
+        if x < lo:
+            lo = x
+        if x > hi:
+            hi = x
+    return _bound(s / m, lo, hi)
+
+
+@njit(cache=True, inline="always")
+def _counted(buf, m, priority, out):
+    """The votes Equation 1 combines: the positive ones, or all when none is. Returns their
+    number and whether they are the positive ones."""
+    c = 0
+    for q in range(m):
+        if priority[buf[q]] > 0.0:
+            out[c] = buf[q]
+            c += 1
+    if c > 0:
+        return c, True
+    for q in range(m):
+        out[q] = buf[q]
+    return m, False
+
+
+@njit(cache=True, inline="always")
+def _finite(x):
+    return abs(x) < math.inf
+
+
+@njit(cache=True, inline="always")
+def _bounded_values(buf, m, value):
+    """builtin.bounded's range: ``min``/``max`` of the values (the first of equal ones)."""
+    lo = value[buf[0]]
+    hi = lo
+    for q in range(1, m):
+        x = value[buf[q]]
+        if x < lo:
+            lo = x
+        if x > hi:
+            hi = x
+    return lo, hi
+
+
+# --------------------------------------------------------------------------- Equation 1
+
+
+@njit(cache=True)
+def weighted(start, rows, behavior, value, priority, include, p_max,
+             raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin.weighted (and weighted_accumulate, consume_once: the same rule)."""
+    n = start.shape[0] - 1
+    buf = np.empty(max(1, int((start[1:] - start[:-1]).max()) if n else 1), dtype=np.int64)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        top = _top(buf, m, priority, p_max)
+        if top >= 0:
+            raw[i] = value[top]
+            mode[i] = OVERRIDE
+            winner[i] = behavior[top]
+            continue
+        num = 0.0
+        den = 0.0
+        lo = math.inf
+        hi = -math.inf
+        for q in range(m):
+            r = buf[q]
+            p = priority[r]
+            if p > 0.0:
+                x = value[r]
+                num += p * x
+                den += p
+                if x < lo:
+                    lo = x
+                if x > hi:
+                    hi = x
+        if den > 0.0:
+            y = _bound(num / den, lo, hi)
+            mode[i] = FUSED
+        else:
+            y = _plain_mean(buf, m, value)
+            mode[i] = FALLBACK
+        raw[i] = y
+        defer[i] = not _finite(y)
+
+
+@njit(cache=True)
+def rate_normalized(start, rows, behavior, value, priority, include, p_max, nb,
+                    raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin.rate_normalized: special cases; each counted vote weighs p / (counted votes
+    of its behavior), or 1 / count in the fallback; weighted_mean."""
+    n = start.shape[0] - 1
+    size = max(1, int((start[1:] - start[:-1]).max()) if n else 1)
+    buf = np.empty(size, dtype=np.int64)
+    cb = np.empty(size, dtype=np.int64)
+    counts = np.zeros(max(1, nb), dtype=np.int64)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        top = _top(buf, m, priority, p_max)
+        if top >= 0:
+            raw[i] = value[top]
+            mode[i] = OVERRIDE
+            winner[i] = behavior[top]
+            continue
+        c, pos = _counted(buf, m, priority, cb)
+        for q in range(c):
+            counts[behavior[cb[q]]] += 1
+        any_pos = False
+        for q in range(c):
+            if priority[cb[q]] > 0.0:
+                any_pos = True
+        num = 0.0
+        den = 0.0
+        for q in range(c):
+            r = cb[q]
+            s = 1.0 / counts[behavior[r]]
+            w = priority[r] * s if any_pos else s
+            num += w * value[r]
+            den += w
+        for q in range(c):
+            counts[behavior[cb[q]]] = 0
+        if den > 0.0:
+            lo, hi = _bounded_values(cb, c, value)
+            y = _bound(num / den, lo, hi)
+        else:
+            y = _plain_mean(cb, c, value)
+        raw[i] = y
+        mode[i] = FUSED if pos else FALLBACK
+        defer[i] = not _finite(y)
+
+
+@njit(cache=True)
+def decay(start, rows, behavior, value, priority, arrival, ticks, include, p_max,
+          tau, raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin decay: special cases; weights p * exp(-(t - arrival) / tau); weighted_mean."""
+    n = start.shape[0] - 1
+    size = max(1, int((start[1:] - start[:-1]).max()) if n else 1)
+    buf = np.empty(size, dtype=np.int64)
+    cb = np.empty(size, dtype=np.int64)
+    ftau = float(tau)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        top = _top(buf, m, priority, p_max)
+        if top >= 0:
+            raw[i] = value[top]
+            mode[i] = OVERRIDE
+            winner[i] = behavior[top]
+            continue
+        c, pos = _counted(buf, m, priority, cb)
+        t = ticks[i]
+        num = 0.0
+        den = 0.0
+        exact = True
+        for q in range(c):
+            r = cb[q]
+            age = t - arrival[r]
+            if age > EXACT or age < -EXACT:
+                exact = False
+            w = priority[r] * math.exp(float(-age) / ftau)
+            num += w * value[r]
+            den += w
+        if den > 0.0:
+            lo, hi = _bounded_values(cb, c, value)
+            y = _bound(num / den, lo, hi)
+        else:
+            y = _plain_mean(cb, c, value)
+        raw[i] = y
+        mode[i] = FUSED if pos else FALLBACK
+        defer[i] = not (exact and _finite(y))
+
+
+# --------------------------------------------------------------------------- other arbiters
+
+
+@njit(cache=True)
+def plain_mean(start, rows, behavior, value, include,
+               raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin.plain_mean_policy."""
+    n = start.shape[0] - 1
+    buf = np.empty(max(1, int((start[1:] - start[:-1]).max()) if n else 1), dtype=np.int64)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        y = _plain_mean(buf, m, value)
+        raw[i] = y
+        mode[i] = FUSED
+        defer[i] = not _finite(y)
+
+
+@njit(cache=True, inline="always")
+def _highest(buf, m, priority):
+    """builtin._highest: max by (priority, arrival, seq), i.e. by (priority, row)."""
+    top = buf[0]
+    for q in range(1, m):
+        r = buf[q]
+        if priority[r] > priority[top] or (priority[r] == priority[top] and r > top):
+            top = r
+    return top
+
+
+@njit(cache=True, inline="always")
+def _mode_of(p, p_max):
+    if p == p_max:
+        return OVERRIDE
+    return FUSED if p > 0.0 else FALLBACK
+
+
+@njit(cache=True)
+def priority_wta(start, rows, behavior, value, priority, include, p_max,
+                 raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin.priority_wta."""
+    n = start.shape[0] - 1
+    buf = np.empty(max(1, int((start[1:] - start[:-1]).max()) if n else 1), dtype=np.int64)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        top = _highest(buf, m, priority)
+        raw[i] = value[top]
+        mode[i] = _mode_of(priority[top], p_max)
+        winner[i] = behavior[top]
+
+
+@njit(cache=True)
+def wta_incumbent(start, rows, behavior, value, priority, include, p_max, state,
+                  raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin.wta_incumbent; ``state[0]`` is the incumbent's behavior row (-1: none),
+    carried from block to block as ``ctx.state`` is from tick to tick."""
+    n = start.shape[0] - 1
+    buf = np.empty(max(1, int((start[1:] - start[:-1]).max()) if n else 1), dtype=np.int64)
+    inc = state[0]
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            inc = -1
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        held = -1
+        for q in range(m):
+            r = buf[q]
+            if behavior[r] == inc and r > held:
+                held = r
+        if held >= 0:
+            ok = True
+            for q in range(m):
+                if priority[buf[q]] > priority[held]:
+                    ok = False
+            if ok:
+                raw[i] = value[held]
+                mode[i] = _mode_of(priority[held], p_max)
+                winner[i] = behavior[held]
+                continue
+        top = _highest(buf, m, priority)
+        inc = behavior[top]
+        raw[i] = value[top]
+        mode[i] = _mode_of(priority[top], p_max)
+        winner[i] = behavior[top]
+    state[0] = inc
+
+
+@njit(cache=True, inline="always")
+def _stable_order(xs, c, order):
+    """Indices 0..c-1 sorted by ``xs`` stably with ``<`` only, as Python's ``sorted``."""
+    for q in range(c):
+        order[q] = q
+    for q in range(1, c):
+        k = order[q]
+        x = xs[k]
+        p = q - 1
+        while p >= 0 and x < xs[order[p]]:
+            order[p + 1] = order[p]
+            p -= 1
+        order[p + 1] = k
+
+
+@njit(cache=True)
+def weighted_median(start, rows, behavior, value, priority, include, p_max,
+                    raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin.weighted_median (``_median_picks``' value)."""
+    n = start.shape[0] - 1
+    size = max(1, int((start[1:] - start[:-1]).max()) if n else 1)
+    buf = np.empty(size, dtype=np.int64)
+    cb = np.empty(size, dtype=np.int64)
+    xs = np.empty(size)
+    ws = np.empty(size)
+    order = np.empty(size, dtype=np.int64)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        top = _top(buf, m, priority, p_max)
+        if top >= 0:
+            raw[i] = value[top]
+            mode[i] = OVERRIDE
+            winner[i] = behavior[top]
+            continue
+        c, pos = _counted(buf, m, priority, cb)
+        any_w = False
+        for q in range(c):
+            xs[q] = value[cb[q]]
+            ws[q] = priority[cb[q]]
+            if ws[q] > 0.0:
+                any_w = True
+        if not any_w:
+            for q in range(c):
+                ws[q] = 1.0
+        _stable_order(xs, c, order)
+        total = 0.0
+        for q in range(c):
+            total += ws[q]
+        half = total / 2.0
+        acc = 0.0
+        lo = xs[order[c - 1]]
+        for q in range(c):
+            acc += ws[order[q]]
+            if acc >= half:
+                lo = xs[order[q]]
+                break
+        acc = 0.0
+        hi = xs[order[0]]
+        for q in range(c - 1, -1, -1):
+            acc += ws[order[q]]
+            if acc >= half:
+                hi = xs[order[q]]
+                break
+        y = lo if lo == hi else (lo + hi) / 2.0
+        raw[i] = y
+        mode[i] = FUSED if pos else FALLBACK
+        defer[i] = not _finite(y)
+
+
+@njit(cache=True, inline="always")
+def _key_gt(a0, a1, a2, b0, b1, b2):
+    """Python's ``(a0, a1, a2) > (b0, b1, b2)`` for floats: the first unequal pair decides."""
+    if a0 != b0:
+        return a0 > b0
+    if a1 != b1:
+        return a1 > b1
+    if a2 != b2:
+        return a2 > b2
+    return False
+
+
+@njit(cache=True)
+def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
+         step0, sigma, max_cands, raw, mode, n_live, winner, defer):  # fmt: skip
+    """builtin damn (``_damn_pick``' candidate): the grid ``k * step`` within 4 sigma of the
+    (bounded) votes and the range, plus the votes' values, deduplicated as a Python set
+    keeps the first of equal floats, in ascending order; the best Gaussian total wins, ties
+    to the candidate nearer the weighted mean, then nearer 0."""
+    n = start.shape[0] - 1
+    size = max(1, int((start[1:] - start[:-1]).max()) if n else 1)
+    buf = np.empty(size, dtype=np.int64)
+    cb = np.empty(size, dtype=np.int64)
+    xs = np.empty(size)
+    ws = np.empty(size)
+    extra = np.empty(size)
+    cands = np.empty(2 * max_cands + size + 4)
+    inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    for i in range(n):
+        m = _gather(start, rows, i, behavior, include, buf)
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+            continue
+        top = _top(buf, m, priority, p_max)
+        if top >= 0:
+            raw[i] = value[top]
+            mode[i] = OVERRIDE
+            winner[i] = behavior[top]
+            continue
+        c, pos = _counted(buf, m, priority, cb)
+        mode[i] = FUSED if pos else FALLBACK
+        for q in range(c):
+            r = cb[q]
+            xs[q] = _bound(value[r], lo, hi)
+            ws[q] = priority[r] if priority[r] > 0.0 else 1.0
+        mn = xs[0]
+        mx = xs[0]
+        for q in range(1, c):
+            if xs[q] < mn:
+                mn = xs[q]
+            if xs[q] > mx:
+                mx = xs[q]
+        a = mn - 4.0 * sigma
+        if lo > a:
+            a = lo
+        b = mx + 4.0 * sigma
+        if hi < b:
+            b = hi
+        step = step0
+        qa = a / step
+        qb = b / step
+        if not (abs(qa) < EXACT and abs(qb) < EXACT):
+            defer[i] = True
+            raw[i] = 0.0
+            continue
+        k0 = math.ceil(qa)
+        k1 = math.floor(qb)
+        if k1 - k0 + 1 > max_cands:
+            scale = math.ceil(float(k1 - k0 + 1) / float(max_cands))
+            step = step * float(scale)
+            k0 = math.ceil(a / step)
+            k1 = math.floor(b / step)
+        if k1 - k0 + 1 > 2 * max_cands + 2:  # (cannot happen after the widening; be safe)
+            defer[i] = True
+            raw[i] = 0.0
+            continue
+        g = 0
+        for k in range(k0, k1 + 1):
+            cands[g] = float(k) * step
+            g += 1
+        # the votes' values not already there (a set keeps the first of equal floats)
+        ne = 0
+        for q in range(c):
+            x = xs[q]
+            seen = False
+            lo_i = 0
+            hi_i = g
+            while lo_i < hi_i:  # the grid is strictly increasing
+                mid = (lo_i + hi_i) // 2
+                if cands[mid] < x:
+                    lo_i = mid + 1
+                else:
+                    hi_i = mid
+            if lo_i < g and cands[lo_i] == x:
+                seen = True
+            for p in range(ne):
+                if extra[p] == x:
+                    seen = True
+            if not seen:
+                extra[ne] = x
+                ne += 1
+        # merge: grid and extras are disjoint by value, so the order is unique
+        for p in range(1, ne):
+            x = extra[p]
+            s = p - 1
+            while s >= 0 and x < extra[s]:
+                extra[s + 1] = extra[s]
+                s -= 1
+            extra[s + 1] = x
+        total = g + ne
+        w_i = total - 1
+        gi = g - 1
+        ei = ne - 1
+        while ei >= 0:
+            if gi >= 0 and cands[gi] > extra[ei]:
+                cands[w_i] = cands[gi]
+                gi -= 1
+            else:
+                cands[w_i] = extra[ei]
+                ei -= 1
+            w_i -= 1
+        total_w = 0.0
+        mean = 0.0
+        for q in range(c):
+            total_w += ws[q]
+            mean += ws[q] * xs[q]
+        mean /= total_w
+        best_c = cands[0]
+        b0 = -math.inf
+        b1 = 0.0
+        b2 = 0.0
+        for k in range(total):
+            cc = cands[k]
+            score = 0.0
+            for q in range(c):
+                d = cc - xs[q]
+                score += ws[q] * math.exp(-d * d * inv2s2)
+            k1_ = -abs(cc - mean)
+            k2_ = -abs(cc)
+            if _key_gt(score, k1_, k2_, b0, b1, b2):
+                best_c = cc
+                b0 = score
+                b1 = k1_
+                b2 = k2_
+        raw[i] = best_c
+        defer[i] = not _finite(best_c)
