@@ -60,6 +60,12 @@ class Window:
         return np.asarray((t >= self.start_ns) & (t < self.end_ns))
 
 
+def columns(sel: np.ndarray) -> slice | np.ndarray:
+    """Index the tick columns of ``sel``: every column as a slice (no copy) when the
+    window holds every tick, as it usually does."""
+    return slice(None) if sel.all() else sel
+
+
 def log_window(log: RunLog) -> Window:
     """The whole log ``[start, end)``: ``end`` is the run's configured end (start +
     ``duration_ns``) when the last tick or arrival lies within one longest component period
@@ -164,15 +170,16 @@ def rows_for(
     tw = ei.tw
     sel = window.mask(tw.ticks)
     n_sel = int(sel.sum())
-    presence = _mean(tw.live[:, sel].astype(np.float64))
-    weight = _mean(tw.weight[:, sel])
-    override = _mean(tw.override[:, sel].astype(np.float64))
-    supp = _mean(tw.suppressed[:, sel].astype(np.float64))
-    loo = _mean(ei.loo[:, sel])
-    counted = tw.count[:, sel].sum(axis=1)
-    present = tw.live[:, sel].sum(axis=1)
-    phi_mean = _mean(ei.phi[:, sel]) if ei.phi is not None else None
-    phi_abs = _mean(np.abs(ei.phi[:, sel])) if ei.phi is not None else None
+    cols = columns(sel)
+    presence = _mean(tw.live[:, cols].astype(np.float64))
+    weight = _mean(tw.weight[:, cols])
+    override = _mean(tw.override[:, cols].astype(np.float64))
+    supp = _mean(tw.suppressed[:, cols].astype(np.float64))
+    loo = _mean(ei.loo[:, cols])
+    counted = tw.count[:, cols].sum(axis=1)
+    present = tw.live[:, cols].sum(axis=1)
+    phi_mean = _mean(ei.phi[:, cols]) if ei.phi is not None else None
+    phi_abs = _mean(np.abs(ei.phi[:, cols])) if ei.phi is not None else None
     stats = vote_stats(log, tw.effector, window, votes)
     events = event_counts(log, window)
     rows = []

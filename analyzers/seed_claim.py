@@ -28,7 +28,7 @@ import numpy as np
 from bbs_replay.replay import Prepared
 from bbs_replay.runlog import RunLog
 
-from .influence import Window, vote_stats
+from .influence import Window, columns, vote_stats
 from .ticks import TickWeights, tick_weights
 
 POLICIES = ("consume_once", "weighted_accumulate", "weighted")
@@ -84,11 +84,12 @@ def seed_claim(
             )
             sel = window.mask(tw.ticks)
             n = max(int(sel.sum()), 1)
-            pres = tw.live[:, sel].sum(axis=1) / n
-            share = tw.weight[:, sel].sum(axis=1) / n
-            cnt = tw.count[:, sel].sum(axis=1)
-            npres = tw.live[:, sel].sum(axis=1)
-            idle[pol] = float((tw.count[:, sel].sum(axis=0) == 0).mean()) if sel.any() else 0.0
+            cols = columns(sel)
+            pres = tw.live[:, cols].sum(axis=1) / n
+            share = tw.weight[:, cols].sum(axis=1) / n
+            cnt = tw.count[:, cols].sum(axis=1)
+            npres = tw.live[:, cols].sum(axis=1)
+            idle[pol] = float((tw.count[:, cols].sum(axis=0) == 0).mean()) if sel.any() else 0.0
             per[pol] = {
                 b: {"presence": float(pres[j]), "weight_share": float(share[j]),
                     "votes_per_tick": float(cnt[j] / npres[j]) if npres[j] else None}

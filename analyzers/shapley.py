@@ -20,10 +20,10 @@ the signs would invert: the e-stop "moved" nothing). See ``docs/analyzers.md``.
 With ``n`` behaviors that takes ``2^n`` coalitions per tick, so exact values are computed for
 at most :data:`MAX_SHAPLEY` behaviors per effector.
 
-For Equation 1 with supersede (one slot per behavior) all coalitions are fused at once,
-vectorized over coalitions and ticks: the sums of Equation 1 become the slot table's rows
-summed over each coalition (built by doubling), in blocks of ticks. (These sums are not in the
-replayer's bit-exact order; they agree with it to rounding, about 1e-15.) For another policy
+For Equation 1 with supersede (one slot per behavior) all coalitions of a tick are fused at
+once by a compiled kernel (``shapley_kernel.py``): the sums of Equation 1 over each coalition
+built by doubling, which adds its members' terms in behavior order as the replayer does, so
+each coalition's output is the replayer's to the bit. For another policy
 with a batch form each coalition is one run of it over the shared live table with only the
 coalition's behaviors included (:func:`~bbs_replay.replay.fuse_table`: a behavior's live set
 never depends on another's votes); for a policy without one, one replay of the prepared log
@@ -37,7 +37,7 @@ import math
 import numpy as np
 
 from bbs_replay.policies import Policy
-from bbs_replay.policies.batch import LiveTable, SlotTable, override_key
+from bbs_replay.policies.batch import LiveTable, SlotTable
 from bbs_replay.replay import Prepared, fuse_table, replay_prepared
 from bbs_replay.runlog import EffectorSpec
 
@@ -47,7 +47,6 @@ MAX_SHAPLEY = 10
 GENERIC_BUDGET = 4_000_000
 #: the same for a policy's batch form over the shared live table (compiled: far cheaper)
 BATCH_BUDGET = 400_000_000
-_BLOCK_CELLS = 1 << 17
 
 
 def closeness(out: np.ndarray) -> np.ndarray:
@@ -86,101 +85,36 @@ def loo_table(
     for j in range(nb):
         mask = np.ones(nb, dtype=bool)
         mask[j] = False
-        out[j] = np.abs(full - fuse_table(table, spec, policy, include=mask).value)
+        out[j] = np.abs(full - fuse_table(table, spec, policy, include=mask, winners=False).value)
     return out
 
 
 def shapley_table(table: LiveTable, spec: EffectorSpec, policy: Policy) -> np.ndarray:
     """Exact Shapley values by one run of the batch form per coalition (masks)."""
     nb = len(table.behaviors)
-    values = np.vstack([fuse_table(table, spec, policy, include=m).value
+    values = np.vstack([fuse_table(table, spec, policy, include=m, winners=False).value
                         for m in coalitions(nb)])  # fmt: skip
     phi: np.ndarray = shapley_matrix(nb) @ closeness(values)
     return phi
 
 
-def _subset_sums(x: np.ndarray) -> np.ndarray:
-    """``out[k] = sum of x[j] over the bits j of k`` (2^nb, m), by doubling: the coalitions
-    with highest bit ``j`` are those below ``2^j`` plus ``x[j]``. No BLAS: on a busy machine
-    its threads cost more than these few additions."""
-    nb, m = x.shape
-    out = np.zeros((1 << nb, m))
-    for j in range(nb):
-        h = 1 << j
-        np.add(out[:h], x[j], out=out[h : 2 * h])
-    return out
-
-
-def _phi(out: np.ndarray, nb: int) -> np.ndarray:
-    """Shapley values (nb, m) from the coalition values ``out`` (2^nb, m)."""
-    m = out.shape[1]
-    w = np.array([math.factorial(s) * math.factorial(nb - s - 1) / math.factorial(nb)
-                  for s in range(nb)])  # fmt: skip
-    size = coalitions(nb).sum(axis=1)
-    phi = np.zeros((nb, m))
-    for j in range(nb):
-        h = 1 << j
-        v = out.reshape(-1, 2, h, m)  # axis 1: bit j clear / set
-        sz = size.reshape(-1, 2, h)[:, 0, :].reshape(-1)  # |S| of the coalitions without j
-        diff = (v[:, 1] - v[:, 0]).reshape(-1, m)
-        phi[j] = w[sz] @ diff
-    return phi
-
-
 def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndarray:
-    """Exact Shapley values (nb, n) of the ``weighted`` output over a slot table."""
+    """Exact Shapley values (nb, n) of the ``weighted`` output over a slot table (the
+    compiled kernel of ``shapley_kernel.py``: one pass over the ticks, every coalition's
+    output the replayer's to the bit)."""
+    from .shapley_kernel import shapley_weighted
+
     nb, n = table.live.shape
     if nb == 0:
         return np.zeros((0, n))
-    k = 1 << nb
-    block = max(1, _BLOCK_CELLS // k)
-    lo, hi = spec.lo, spec.hi
-    first = _clip(spec.idle.value, lo, hi)
-    held = np.full(k, first)  # hold rule: each coalition's last non-idle output so far
+    w = np.array([math.factorial(s) * math.factorial(nb - s - 1) / math.factorial(nb)
+                  for s in range(nb)] + [0.0])  # fmt: skip
     phi = np.zeros((nb, n))
-    for a in range(0, n, block):
-        b = min(n, a + block)
-        live = table.live[:, a:b]
-        pri = table.priority[:, a:b]
-        val = table.value[:, a:b]
-        pw = np.where(live & (pri > 0.0), pri, 0.0)
-        num = _subset_sums(pw * val)
-        den = _subset_sums(pw)
-        cnt = _subset_sums(live.astype(np.float64))
-        tot = _subset_sums(np.where(live, val, 0.0))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            raw = np.where(den > 0.0, num / den, tot / cnt)
-        # the override: the live p_max vote with the largest (arrival, seq), which is the
-        # largest vote row; only the ticks where some p_max vote is live need it
-        over = live & (pri == p_max)
-        hit = np.flatnonzero(over.any(axis=0))
-        if hit.size:
-            okey = override_key(live[:, hit], pri[:, hit], table.src[:, a:b][:, hit], p_max)
-            vh = val[:, hit]
-            best = np.full((k, hit.size), -1, dtype=np.int64)
-            bval = np.zeros((k, hit.size))
-            for j in range(nb):  # by doubling, as in _subset_sums
-                h = 1 << j
-                upd = okey[j][None, :] > best[:h]
-                best[h : 2 * h] = np.where(upd, okey[j][None, :], best[:h])
-                bval[h : 2 * h] = np.where(upd, vh[j][None, :], bval[:h])
-            raw[:, hit] = np.where(best >= 0, bval, raw[:, hit])
-        out = np.clip(raw, lo, hi)
-        idle = cnt == 0.0  # (an override needs a live vote)
-        if spec.idle.rule == "fixed":
-            out[idle] = first
-        else:
-            for kk in np.flatnonzero(idle.any(axis=1)).tolist():
-                row, gaps = out[kk], idle[kk]
-                where_idle = np.flatnonzero(gaps)
-                if where_idle.size == b - a:
-                    row[:] = held[kk]
-                    continue
-                busy = np.flatnonzero(~gaps)
-                prev = np.searchsorted(busy, where_idle) - 1
-                row[where_idle] = np.where(prev >= 0, row[busy[np.maximum(prev, 0)]], held[kk])
-            held = out[:, -1].copy()
-        phi[:, a:b] = _phi(closeness(out), nb)
+    first = _clip(spec.idle.value, spec.lo, spec.hi)
+    shapley_weighted(np.ascontiguousarray(table.live), np.ascontiguousarray(table.priority),
+                     np.ascontiguousarray(table.value), np.ascontiguousarray(table.src),
+                     float(p_max), float(spec.lo), float(spec.hi), spec.idle.rule == "fixed",
+                     float(first), w, phi)  # fmt: skip
     return phi
 
 

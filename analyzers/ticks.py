@@ -4,9 +4,10 @@ overrode, whose zero-priority vote was ignored. Everything the report aggregates
 :class:`TickWeights` (``docs/analyzers.md`` has the definitions).
 
 The policy decides how: its :class:`~bbs_replay.policies.Attribution` gives the shares per
-tick, vectorized where the policy runs vectorized (``slots``: over the batch engine's slot
-table; ``intervals``: Equation-1 attributions over vote intervals when every live vote
-counts), else tick by tick beside the generic engine (``generic``).
+tick, vectorized where the policy runs vectorized (``slots``: over a supersede slot table;
+``table``: Equation-1 attributions over the policy's live table, compiled; ``intervals``:
+the same over vote intervals for a policy without a batch form), else tick by tick beside
+the live engine (``generic``).
 """
 
 from __future__ import annotations
@@ -89,17 +90,19 @@ def tick_weights(
     outputs are computed too (the replayer's, at the logged ticks)."""
     pol = resolve(policy)
     attr = pol.attributes
-    if on_slots(prep, pol):
-        table = slot_table(prep, effector)
-        rep = fuse_table(live_table(prep, effector, pol), prep.specs[effector], pol)
-        return _tw(prep, effector, pol, attr.on_slots(table, rep.mode, rep.winner), rep, "slots")
+    if attr.equation1 and pol.batch is not None:
+        # Equation 1 over the policy's shared live table, compiled (any live rule)
+        lt = live_table(prep, effector, pol)
+        out = fuse_table(lt, prep.specs[effector], pol) if outputs else None
+        sh = attr.on_table(lt)
+        if out is not None:  # a tick the policy refused (an overflow) is idle: no shares
+            idle = out.mode == int(Mode.IDLE)
+            if idle.any():
+                sh.weight[:, idle], sh.override[:, idle], sh.suppressed[:, idle] = 0, 0, 0
+        return _tw(prep, effector, pol, sh, out, "slots" if on_slots(prep, pol) else "table")
     if attr.equation1 and not pol.uses_supersede(prep.supersede):
         sh = _intervals(prep, effector, pol)
-        out = None
-        if outputs and pol.batch is not None:
-            out = fuse_table(live_table(prep, effector, pol), prep.specs[effector], pol)
-        elif outputs:
-            out = replay_prepared(prep, effector, pol)
+        out = replay_prepared(prep, effector, pol) if outputs else None
         return _tw(prep, effector, pol, sh, out, "intervals")
     return _generic(prep, effector, pol)
 

@@ -1,4 +1,4 @@
-"""``bbs report`` speed against loading the log (issue 6: report <= 3x load).
+"""``bbs report`` speed against loading the log (issue 17: report <= 1.5x load).
 
 Builds the synthetic vote stream of ``bench_replay.py`` (at least 1 million votes: two
 effectors at 50 Hz, six behaviors at 2 to 100 Hz, priorities including 0 and p_max), fuses
@@ -12,8 +12,11 @@ on the same file:
   legs and the seed-claim analysis (consume_once, weighted_accumulate, weighted);
 - ``render``: the text rendering of it.
 
-Prints both times and their ratio (best of ``--repeats``), and exits non-zero when the
-report takes more than 3x the load.
+Load and report alternate, ``--repeats`` rounds (the machine is shared: a figure is only
+ever compared with its baseline measured next to it); prints the median of each, the median
+of the per-round ratios and the ratio of the best times, and exits non-zero when the median
+ratio exceeds 1.5x. The first round (numba's kernels loading from their cache, or compiling
+in a fresh environment) is not counted; its time is printed.
 
     python benchmarks/bench_report.py [--votes N] [--log PATH] [--repeats K] [--json]
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import statistics
 import sys
 import tempfile
 import time
@@ -39,7 +43,7 @@ from bbs_replay.sinks import RunInfo
 from recorders.reader import load
 from recorders.recorder import McapRecorder
 
-TARGET = 3.0
+TARGET = 1.5
 
 
 def _bench_replay() -> Any:
@@ -89,7 +93,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--votes", type=int, default=1_000_000)
     ap.add_argument("--log", type=Path, default=None, help="reuse (or write) this .mcap")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = ap.parse_args()
     tmp = None
@@ -102,20 +106,43 @@ def main() -> None:
         write_log(path, args.votes)
         if not args.json:
             print(f"wrote {path} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    best_of = _bench_replay().best_of
-    t_load, log = best_of(lambda: load(path), args.repeats)
-    t_report, rep = best_of(lambda: build_report(log), args.repeats)
-    t_render, _ = best_of(lambda: render(rep), args.repeats)
-    ratio = (t_report + t_render) / t_load
+    t0 = time.perf_counter()
+    log = load(path)
+    t_first_load = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    render(build_report(log))
+    t_first = time.perf_counter() - t0
+    loads, reports, renders, cpu_ratios = [], [], [], []
+    for _ in range(args.repeats):  # interleaved: load, report, load, report, ...
+        t0, c0 = time.perf_counter(), time.process_time()
+        log = load(path)
+        loads.append(time.perf_counter() - t0)
+        c_load = time.process_time() - c0
+        t0, c0 = time.perf_counter(), time.process_time()
+        rep = build_report(log)
+        t1 = time.perf_counter()
+        render(rep)
+        reports.append(t1 - t0)
+        renders.append(time.perf_counter() - t1)
+        cpu_ratios.append((time.process_time() - c0) / c_load)
+    ratios = [(r + x) / ld for ld, r, x in zip(loads, reports, renders, strict=True)]
+    ratio = statistics.median(ratios)
+    t_load, t_report, t_render = (statistics.median(x) for x in (loads, reports, renders))
     shapley_ok = all(r["shapley_mean"] is not None for r in rep["rows"])
     fig = {
         "votes": log.votes.height,
         "ticks": log.outputs.height,
         "behaviors": len(np.unique(log.votes["behavior"].to_numpy())),
+        "rounds": args.repeats,
         "load_s": round(t_load, 4),
         "report_s": round(t_report, 4),
         "render_s": round(t_render, 4),
         "ratio": round(ratio, 2),
+        "ratio_of_best": round((min(reports) + min(renders)) / min(loads), 2),
+        "ratios": [round(r, 2) for r in ratios],
+        "cpu_ratio": round(statistics.median(cpu_ratios), 2),
+        "first_round_s": round(t_first, 3),
+        "first_load_s": round(t_first_load, 3),
         "target": TARGET,
         "shapley_exact": shapley_ok,
     }
@@ -123,10 +150,15 @@ def main() -> None:
         print(json.dumps(fig))
     else:
         print(f"votes {fig['votes']:,}  ticks {fig['ticks']:,}  (file {path.stat().st_size:,} B)")
+        print(f"medians of {args.repeats} interleaved rounds (first round {t_first:.2f} s, "
+              "not counted)")
         print(f"load (recorders.reader.load): {t_load:8.3f} s")
         print(f"report (build_report)       : {t_report:8.3f} s")
         print(f"render (text)               : {t_render:8.3f} s")
-        print(f"report+render / load        : {ratio:8.2f}x  (target <= {TARGET:g}x)")
+        print(f"report+render / load        : {ratio:8.2f}x  median of the rounds' ratios "
+              f"{fig['ratios']}; of the best times {fig['ratio_of_best']}x "
+              f"(target <= {TARGET:g}x)")
+        print(f"the same in CPU time (all threads) : {fig['cpu_ratio']:.2f}x")
     if tmp is not None:
         tmp.cleanup()
     if ratio > TARGET:

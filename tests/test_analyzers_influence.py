@@ -150,6 +150,22 @@ def test_vectorized_paths_agree_with_the_generic_loop(sim_log: RunLog, policy: s
         np.testing.assert_array_equal(fast.value, slow.value)
 
 
+@pytest.mark.parametrize("policy", ["weighted_accumulate", "consume_once"])
+def test_the_interval_form_agrees_with_the_live_table_form(sim_log: RunLog, policy: str) -> None:
+    """A policy without a batch form but with Equation 1's attribution uses the interval
+    form (difference arrays); the built-ins use the compiled live-table form: the same."""
+    from analyzers.ticks import _intervals, live_table
+
+    prep = prepare(sim_log)
+    pol = get_policy(policy)
+    for eff in prep.specs:
+        a = _intervals(prep, eff, pol)
+        b = pol.attributes.on_table(live_table(prep, eff, pol))
+        for key in ("live", "count", "override", "suppressed"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+        np.testing.assert_allclose(a.weight, b.weight, rtol=0, atol=TOL)
+
+
 def test_weight_shares_of_a_tick_sum_to_one_unless_idle(sim_log: RunLog) -> None:
     for policy in ("weighted", "priority_wta", "plain_mean", "consume_once"):
         for ei in influence(sim_log, policy, shapley=False).values():

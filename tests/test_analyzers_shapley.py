@@ -10,7 +10,6 @@ import pytest
 from analyzers_support import default_sim_log
 from conftest import Fixed, FromFunction
 
-from analyzers import shapley
 from analyzers.influence import analyze_effector, influence
 from analyzers.shapley import coalitions, shapley_matrix, shapley_slots
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
@@ -81,12 +80,8 @@ def test_shapley_efficiency_with_overrides_zero_priority_idle_and_clamps(idle: I
     _check_efficiency(log)
 
 
-@pytest.mark.parametrize("block_cells", [1 << 17, 96])  # 96: 3 ticks per block of 32
 @pytest.mark.parametrize("idle", [Idle.fixed(0.25), Idle.hold(-0.5)])
-def test_shapley_matches_brute_force_over_coalitions(
-    idle: Idle, block_cells: int, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setattr(shapley, "_BLOCK_CELLS", block_cells)
+def test_shapley_matches_brute_force_over_coalitions(idle: Idle) -> None:
     log = _mixed_log(idle)
     prep = prepare(log)
     table = prep.slot_table("out")

@@ -6,8 +6,9 @@ each behavior its share of the output (the shares of a non-idle tick sum to 1, a
 has none). A policy that declares none gets :data:`GENERIC`, and reports say so.
 
 Where a policy runs vectorized, its attribution may too: :meth:`Attribution.on_slots` over
-the batch engine's slot table, :meth:`Attribution.on_intervals` over vote intervals when the
-live set has no supersede. Both give the per-tick shares' definition, vectorized.
+a supersede slot table, :meth:`Attribution.on_table` over a live table of any live rule
+(compiled), :meth:`Attribution.on_intervals` over vote intervals when the live set has no
+supersede. All give the per-tick shares' definition, vectorized.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from ..fusion import FuseContext, Fusion
 from ..records import Mode
 from ..vote import Vote
-from .batch import SlotTable, override_key
+from .batch import LiveTable, SlotTable, override_key
 
 WeightsFn = Callable[[Sequence[Vote], FuseContext, Fusion], Sequence[float]]
 
@@ -85,6 +86,20 @@ class Attribution:
         if not self.equation1:
             raise ValueError(f"attribution {self.name!r} has no slot-table form")
         return _equation1_slots(table, mode, winner)
+
+    def on_table(self, table: LiveTable) -> Shares:
+        """The shares over a live table (any live rule and supersede: every live vote of
+        the table counts), compiled; only for ``equation1`` attributions."""
+        if not self.equation1:
+            raise ValueError(f"attribution {self.name!r} has no live-table form")
+        from . import kernels
+
+        shape = (len(table.ticks), len(table.behaviors))  # filled tick by tick, then .T
+        live, count = np.zeros(shape, dtype=bool), np.zeros(shape, dtype=np.int64)
+        weight, over, supp = np.zeros(shape), np.zeros(shape, dtype=bool), np.zeros(shape, bool)
+        kernels.equation1_shares(table.start, table.rows, table.behavior, table.priority,
+                                 table.p_max, live, count, weight, over, supp)  # fmt: skip
+        return Shares(live.T, count.T, weight.T, over.T, supp.T)
 
     def on_intervals(
         self,

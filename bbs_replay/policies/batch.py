@@ -146,7 +146,7 @@ class LiveWalker:
         else:
             start, rows, self.k, self.queue = kernels.live_every(
                 t, self.sel, c["arrival"], c["lifetime"], c["behavior"], self.k, self.queue,
-                self.qn, self.consume_once)  # fmt: skip
+                self.qn, self.consume_once, -1)  # fmt: skip
         return LiveTable(self.effector, self.behaviors, t, start, rows, c["behavior"],
                          c["value"], c["priority"], c["lifetime"], c["cast"], c["arrival"],
                          c["seq"], self.p_max, self.lo, self.hi)  # fmt: skip

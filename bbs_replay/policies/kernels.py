@@ -67,7 +67,7 @@ def live_supersede(ticks, sel, arrival, lifetime, behavior, k, slots, consume):
 
 
 @njit(cache=True)
-def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume):
+def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume, cap):
     """No supersede: every held vote that is live (``consume``: each vote at the first tick
     at or after its arrival, then dropped). ``queue[j, :qn[j]]`` are behavior ``j``'s held
     rows in arrival order, so a tick's live rows come out by (behavior, arrival, seq) as
@@ -79,7 +79,18 @@ def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume):
     held = 0
     for j in range(nb):
         held += qn[j]
-    rows = np.empty(max(16, n * (held + 4)), dtype=np.int64)
+    if cap < 0:  # an upper bound of the entries: no regrowth
+        cap = held * n
+        for q in range(k, nv):
+            r = sel[q]
+            if n == 0 or arrival[r] > ticks[n - 1]:
+                break
+            if consume:
+                cap += 1
+            else:
+                cap += np.searchsorted(ticks, arrival[r] + lifetime[r]) - np.searchsorted(
+                    ticks, arrival[r])
+    rows = np.empty(max(16, cap), dtype=np.int64)
     e = 0
     for i in range(n):
         t = ticks[i]
@@ -113,7 +124,40 @@ def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume):
         if consume:
             held = 0
     start[n] = e
-    return start, rows[:e].copy(), k, queue
+    return start, rows[:e], k, queue
+
+
+@njit(cache=True)
+def slot_fill(ticks, sel, arrival, lifetime, behavior, value, priority, val, pri, arr, src,
+              live):  # fmt: skip
+    """The dense slot table (``SlotTable``): per behavior row ``j`` and tick, the newest
+    arrived vote (before any, the behavior's first vote, not live) and whether it is live.
+    ``behavior`` are rows of the table; the outputs are (behaviors x ticks)."""
+    n = ticks.shape[0]
+    nv = sel.shape[0]
+    nb = val.shape[0]
+    slots = np.full(nb, -1, dtype=np.int64)
+    has = np.zeros(nb, dtype=np.bool_)
+    for q in range(nv - 1, -1, -1):
+        slots[behavior[sel[q]]] = sel[q]
+    k = 0
+    for i in range(n):
+        t = ticks[i]
+        while k < nv and arrival[sel[k]] <= t:
+            r = sel[k]
+            slots[behavior[r]] = r
+            has[behavior[r]] = True
+            k += 1
+        for j in range(nb):
+            r = slots[j]
+            if r < 0:
+                continue
+            a = arrival[r]
+            arr[j, i] = a
+            val[j, i] = value[r]
+            pri[j, i] = priority[r]
+            src[j, i] = r
+            live[j, i] = has[j] and t < a + lifetime[r]
 
 
 # --------------------------------------------------------------------------- helpers
@@ -679,3 +723,57 @@ def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
                 b2 = k2_
         raw[i] = best_c
         defer[i] = not _finite(best_c)
+
+
+# --------------------------------------------------------------------------- attribution
+
+
+@njit(cache=True)
+def equation1_shares(start, rows, behavior, priority, p_max, live, count, weight, over, supp):
+    """Equation 1's attribution over a live table (``attribution.PRIORITY``, every live
+    vote counted): per behavior row and tick, whether it had a live vote, how many, its
+    share (the override winner 1; else its positive priorities over their total; else its
+    votes over the live votes), whether it held the override, whether its zero-priority
+    vote was ignored beside a positive one. The outputs are (ticks x behaviors), zeroed
+    (a tick's row is contiguous)."""
+    n = start.shape[0] - 1
+    nb = live.shape[1]
+    psum = np.zeros(max(1, nb))
+    cpos = np.zeros(max(1, nb), dtype=np.int64)
+    for i in range(n):
+        top = -1
+        tot = 0
+        npos = 0
+        for e in range(start[i], start[i + 1]):
+            r = rows[e]
+            j = behavior[r]
+            live[i, j] = True
+            count[i, j] += 1
+            tot += 1
+            p = priority[r]
+            if p > 0.0:
+                cpos[j] += 1
+                psum[j] += p
+                npos += 1
+            if p == p_max and r > top:
+                top = r
+        if tot == 0:
+            continue
+        den = 0.0
+        for j in range(nb):
+            den += psum[j]
+        for j in range(nb):
+            if not live[i, j]:
+                continue
+            if npos > 0:
+                weight[i, j] = psum[j] / den if cpos[j] > 0 else 0.0
+                supp[i, j] = count[i, j] > cpos[j]
+            else:
+                weight[i, j] = count[i, j] / tot
+            psum[j] = 0.0
+            cpos[j] = 0
+        if top >= 0:
+            for j in range(nb):
+                weight[i, j] = 0.0
+            over[i, behavior[top]] = True
+            weight[i, behavior[top]] = 1.0

@@ -129,15 +129,18 @@ def fuse_table(
     *,
     include: np.ndarray | None = None,
     name: str | None = None,
+    winners: bool = True,
 ) -> Replayed:
     """``policy``'s batch form over a whole live table, as if only the behaviors where
     ``include`` is true had voted (leave-one-out and Shapley coalitions use it: the live
-    set of one behavior never depends on another's votes, so the table is shared)."""
+    set of one behavior never depends on another's votes, so the table is shared).
+    ``winners=False`` leaves ``winner`` empty (a coalition's values are what is used)."""
     n = len(table)
     col = Collector(n, table.behaviors)
     inc = np.ones(len(table.behaviors), dtype=bool) if include is None else include
     fuse_block(policy, table, inc, {}, col.out, col)
-    return finish_all(name or policy.name, spec, table.ticks, col, "batch")
+    return finish_all(name or policy.name, spec, table.ticks, col, "batch",
+                      winners=None if winners else [])  # fmt: skip
 
 
 def finish_all(name: str, spec: EffectorSpec, ticks: np.ndarray, col: Collector,

@@ -156,8 +156,11 @@ def names_and_codes(col: pl.Series, expected: Iterable[str]) -> tuple[list[str],
 def slot_table(
     votes: VoteArrays, groups: Mapping[int, np.ndarray], ticks: np.ndarray, effector: str
 ) -> SlotTable:
-    """Gather each behavior's latest arrived vote at every tick (``searchsorted``).
-    ``groups`` maps behavior codes, in increasing (= name) order, to their rows."""
+    """Each behavior's latest arrived vote at every tick, and whether it is live (one
+    compiled pass over the ticks). ``groups`` maps behavior codes, in increasing (= name)
+    order, to their rows."""
+    from ..policies import kernels
+
     n = len(ticks)
     behaviors = [votes.names[c] for c in groups]
     nb = len(behaviors)
@@ -166,16 +169,12 @@ def slot_table(
     arr = np.zeros((nb, n), dtype=np.int64)
     src = np.zeros((nb, n), dtype=np.int64)
     live = np.zeros((nb, n), dtype=bool)
-    for j, rows in enumerate(groups.values()):
-        a = votes.arrival_ns[rows]
-        idx = np.searchsorted(a, ticks, side="right") - 1  # latest arrival <= t (last seq)
-        has = idx >= 0
-        k = np.where(has, idx, 0)  # gather from the group's own (contiguous) columns
-        arr[j] = a[k]
-        live[j] = has & (ticks < arr[j] + votes.lifetime_ns[rows][k])
-        val[j] = votes.value[rows][k]
-        pri[j] = votes.priority[rows][k]
-        src[j] = rows[k]
+    lut = np.zeros(max(1, len(votes.names)), dtype=np.int64)
+    lut[list(groups)] = np.arange(nb)
+    sel = np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
+    kernels.slot_fill(np.ascontiguousarray(ticks, dtype=np.int64), sel, votes.arrival_ns,
+                      votes.lifetime_ns, lut[votes.behavior], votes.value, votes.priority,
+                      val, pri, arr, src, live)  # fmt: skip
     return SlotTable(effector, behaviors, ticks, val, pri, arr, live, src, votes.seq)
 
 
@@ -203,6 +202,7 @@ class Prepared:
     tick_source: Ticks = "logged"
     #: effector -> its rows of ``arrays``, in order (the union of its groups)
     rows: dict[str, np.ndarray] = field(default_factory=dict)
+    own: dict[str, VoteArrays] = field(default_factory=dict, repr=False)
 
     def rows_of(self, effector: str) -> np.ndarray:
         """The effector's rows of ``arrays`` in ``(arrival, seq)`` order."""
@@ -219,13 +219,17 @@ class Prepared:
         return self.arrays.take(self.rows_of(effector), effector)
 
     def own_votes(self, effector: str) -> VoteArrays:
-        """The effector's votes alone (a copy) with behavior codes into
+        """The effector's votes alone (a copy, made once) with behavior codes into
         :meth:`behaviors_of`, so that behavior rows match the slot table's."""
+        if effector in self.own:
+            return self.own[effector]
         v = self.votes_of(effector)
         lut = np.zeros(max(1, len(self.arrays.names)), dtype=np.int64)
         lut[list(self.groups[effector])] = np.arange(len(self.groups[effector]))
-        return VoteArrays(effector, self.behaviors_of(effector), lut[v.behavior], v.value,
-                          v.priority, v.lifetime_ns, v.cast_ns, v.arrival_ns, v.seq)  # fmt: skip
+        own = VoteArrays(effector, self.behaviors_of(effector), lut[v.behavior], v.value,
+                         v.priority, v.lifetime_ns, v.cast_ns, v.arrival_ns, v.seq)  # fmt: skip
+        self.own[effector] = own
+        return own
 
     def behaviors_of(self, effector: str) -> list[str]:
         """The behaviors that voted on ``effector``, in name (= summation) order."""

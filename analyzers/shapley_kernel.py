@@ -1,0 +1,128 @@
+"""The compiled kernel of exact Shapley values for ``weighted`` over a slot table.
+
+Why a hand-written fast path: with ``n`` behaviors each tick has ``2^n`` coalitions; numpy
+builds them as (coalitions x ticks) temporaries, block by block, and spends most of its time
+allocating and reading them back. This kernel walks the ticks once and keeps one tick's
+coalitions in a few small arrays. Each coalition's output is Equation 1 exactly as the
+replayer computes it (the sums of a coalition are those of its members in behavior order:
+built by doubling, ``S | {j}`` from ``S`` for the highest member ``j``, they add the same
+terms in the same order as the scalar loop; then the bounds, the override, the idle rule
+and the clamp), so ``out(all)`` is the replayed output to the bit. Imported lazily.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def _bound(x, lo, hi):
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@njit(cache=True)
+def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, weights, phi):
+    """``phi[j, i]``: behavior ``j``'s Shapley value of the closeness game at tick ``i``
+    (``w(S) = -|out(S) - out(all)|``); ``weights[s] = s! (n-s-1)! / n!``. ``fixed``: the
+    idle rule is a fixed value (``first``, clamped), else hold (``first`` before any)."""
+    nb, n = live.shape
+    k = 1 << nb
+    num = np.zeros(k)
+    den = np.zeros(k)
+    tot = np.zeros(k)
+    cnt = np.zeros(k, dtype=np.int64)
+    lo_p = np.empty(k)
+    hi_p = np.empty(k)
+    lo_a = np.empty(k)
+    hi_a = np.empty(k)
+    best = np.empty(k, dtype=np.int64)
+    bval = np.zeros(k)
+    out = np.empty(k)
+    held = np.full(k, first)
+    dist = np.empty(k)
+    size = np.zeros(k, dtype=np.int64)
+    for s in range(1, k):
+        size[s] = size[s & (s - 1)] + 1
+    for i in range(n):
+        lo_p[0] = math.inf
+        hi_p[0] = -math.inf
+        lo_a[0] = math.inf
+        hi_a[0] = -math.inf
+        best[0] = -1
+        for j in range(nb):
+            h = 1 << j
+            is_live = live[j, i]
+            p = priority[j, i]
+            x = value[j, i]
+            pos = is_live and p > 0.0
+            key = src[j, i] if (is_live and p == p_max) else -1
+            if not is_live:  # j adds nothing at this tick: S | {j} is S
+                num[h : 2 * h] = num[:h]
+                den[h : 2 * h] = den[:h]
+                lo_p[h : 2 * h] = lo_p[:h]
+                hi_p[h : 2 * h] = hi_p[:h]
+                tot[h : 2 * h] = tot[:h]
+                cnt[h : 2 * h] = cnt[:h]
+                lo_a[h : 2 * h] = lo_a[:h]
+                hi_a[h : 2 * h] = hi_a[:h]
+                best[h : 2 * h] = best[:h]
+                bval[h : 2 * h] = bval[:h]
+                continue
+            px = p * x
+            for q in range(h):
+                s = h + q
+                if pos:
+                    num[s] = num[q] + px
+                    den[s] = den[q] + p
+                    lo_p[s] = x if x < lo_p[q] else lo_p[q]
+                    hi_p[s] = x if x > hi_p[q] else hi_p[q]
+                else:
+                    num[s] = num[q]
+                    den[s] = den[q]
+                    lo_p[s] = lo_p[q]
+                    hi_p[s] = hi_p[q]
+                tot[s] = tot[q] + x
+                cnt[s] = cnt[q] + 1
+                lo_a[s] = x if x < lo_a[q] else lo_a[q]
+                hi_a[s] = x if x > hi_a[q] else hi_a[q]
+                if key > best[q]:
+                    best[s] = key
+                    bval[s] = x
+                else:
+                    best[s] = best[q]
+                    bval[s] = bval[q]
+        for s in range(k):
+            if cnt[s] == 0:
+                y = math.nan
+            elif best[s] >= 0:
+                y = bval[s]
+            elif den[s] > 0.0:
+                y = _bound(num[s] / den[s], lo_p[s], hi_p[s])
+            else:
+                y = _bound(tot[s] / cnt[s], lo_a[s], hi_a[s])
+            if y != y:  # idle (or a value the live effector refuses: idle too)
+                out[s] = first if fixed else held[s]
+            else:
+                out[s] = _bound(y, lo, hi)
+                held[s] = out[s]
+        grand = out[k - 1]
+        for s in range(k):
+            dist[s] = abs(out[s] - grand)
+        for j in range(nb):
+            h = 1 << j
+            acc = 0.0
+            for base in range(0, k, 2 * h):  # the coalitions without j: bit j clear
+                for s in range(base, base + h):
+                    acc += weights[size[s]] * (dist[s] - dist[s + h])
+            phi[j, i] = acc
+        num[0] = 0.0
+        den[0] = 0.0
+        tot[0] = 0.0
+        cnt[0] = 0
