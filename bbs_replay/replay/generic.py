@@ -110,55 +110,47 @@ def replay_generic(
 ) -> Replayed:
     """The per-tick policy over the live walker's live sets (see the module's doc). Of
     ``env`` it passes the configuration and ranks (the engine sends an effector whose
-    policy reads triggers or readings to the live engine)."""
+    policy reads triggers or readings to the live engine).
+
+    Why it is written this way: with the bookkeeping compiled, what is left is Python's
+    own cost per tick and per vote, so each vote becomes a :class:`Vote` once (only when
+    it is live at some tick), a block's live sets are one flat list of votes that each
+    tick slices, and the answers are unpacked after the loop, not inside it."""
     w = walker(votes, spec, p_max, policy, supersede)
     n = len(ticks)
     col = Collector(n, votes.names)
     built = np.zeros(len(votes), dtype=bool)
-    vote_of: list[Vote | None] = [None] * len(votes)
-    eff = spec.name
+    vote_of: list[Vote] = [None] * len(votes)  # type: ignore[list-item]  # filled below
     env = env or EffectorEnv()
-    ctx = FuseContext(0, p_max, eff, spec.lo, spec.hi,
+    ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi,
                       config=env.config.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
     run = policy.run
-    raws: list[float] = []
-    modes: list[int] = []
-    counts: list[int] = []
-    winners: list[str | None] = []
-    none_at: list[int] = []  # ticks the policy answered no value: the idle rule applies
-    idle_mode = int(Mode.IDLE)
+    idle_fusion = Fusion(None, Mode.IDLE)
+    answers: list[Fusion] = []
+    add = answers.append
     for b0 in range(0, n, BLOCK_TICKS):
         table = w.table(ticks[b0 : b0 + BLOCK_TICKS])
         need = np.unique(table.rows)
         need = need[~built[need]]
         built[need] = True
-        for r, v in zip(need.tolist(), votes.take(need, eff).to_votes(), strict=True):
+        for r, v in zip(need.tolist(), votes.take(need, spec.name).to_votes(), strict=True):
             vote_of[r] = v
-        rows, st = table.rows.tolist(), table.start.tolist()
+        flat = [vote_of[r] for r in table.rows.tolist()]
+        st = table.start.tolist()
         for i, t in enumerate(table.ticks.tolist()):
-            live = [vote_of[r] for r in rows[st[i] : st[i + 1]]]
-            counts.append(len(live))
             ctx.t_ns = t
             try:
-                f = run(live, ctx)
+                add(run(flat[st[i] : st[i + 1]], ctx))
             except PolicyError as err:
                 col.error(str(err))
-                f = Fusion(None, Mode.IDLE)
-            if f.value is None:
-                none_at.append(b0 + i)
-                raws.append(0.0)
-                modes.append(idle_mode)
-                winners.append(None)
-            else:
-                raws.append(f.value)
-                modes.append(int(f.mode))
-                winners.append(f.winner)
+                add(idle_fusion)
+        col.out.n_live[b0 : b0 + len(table)] = np.diff(table.start)
+    values = [f.value for f in answers]
+    idle = np.fromiter((v is None for v in values), dtype=bool, count=n)
     o = col.out
-    o.raw[:] = raws
-    o.mode[:] = modes
-    o.n_live[:] = counts
-    idle = np.zeros(n, dtype=bool)
-    idle[none_at] = True
+    o.raw[:] = [0.0 if v is None else v for v in values] if idle.any() else values
+    o.mode[:] = [f.mode for f in answers]
+    winners = [None if f.value is None else f.winner for f in answers]
     return finish_all(policy.name, spec, ticks, col, "generic", idle, winners)
 
 
