@@ -79,17 +79,8 @@ def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume, c
     held = 0
     for j in range(nb):
         held += qn[j]
-    if cap < 0:  # an upper bound of the entries: no regrowth
-        cap = held * n
-        for q in range(k, nv):
-            r = sel[q]
-            if n == 0 or arrival[r] > ticks[n - 1]:
-                break
-            if consume:
-                cap += 1
-            else:
-                cap += np.searchsorted(ticks, arrival[r] + lifetime[r]) - np.searchsorted(
-                    ticks, arrival[r])
+    if cap < 0:  # a guess; the buffer doubles when it is short
+        cap = n * 2 * max(held, 8)
     rows = np.empty(max(16, cap), dtype=np.int64)
     e = 0
     for i in range(n):
@@ -251,47 +242,58 @@ def _bounded_values(buf, m, value):
 @njit(cache=True)
 def weighted(start, rows, behavior, value, priority, include, p_max,
              raw, mode, n_live, winner, defer):  # fmt: skip
-    """builtin.weighted (and weighted_accumulate, consume_once: the same rule)."""
+    """builtin.weighted (and weighted_accumulate, consume_once: the same rule). One pass
+    over each tick's live votes keeps every accumulator the scalar code keeps (the
+    override, the positive sums and bounds, the plain mean's), each in its own order."""
     n = start.shape[0] - 1
-    buf = np.empty(max(1, int((start[1:] - start[:-1]).max()) if n else 1), dtype=np.int64)
     for i in range(n):
-        m = _gather(start, rows, i, behavior, include, buf)
+        m = 0
+        top = -1
+        num = 0.0
+        den = 0.0
+        lo = math.inf
+        hi = -math.inf
+        s = 0.0
+        lo_a = math.inf
+        hi_a = -math.inf
+        for e in range(start[i], start[i + 1]):
+            r = rows[e]
+            if not include[behavior[r]]:
+                continue
+            m += 1
+            p = priority[r]
+            x = value[r]
+            # selects, not branches (random priorities mispredict): adding +0.0 where p <= 0
+            # leaves the sums' bits as they are (they start at +0.0 and never become -0.0)
+            pos = p > 0.0
+            top = r if (p == p_max and r > top) else top
+            num += p * x if pos else 0.0
+            den += p if pos else 0.0
+            lo = x if (pos and x < lo) else lo
+            hi = x if (pos and x > hi) else hi
+            s += x
+            lo_a = x if x < lo_a else lo_a
+            hi_a = x if x > hi_a else hi_a
         n_live[i] = m
         winner[i] = -1
         defer[i] = False
         if m == 0:
             mode[i] = IDLE
             raw[i] = 0.0
-            continue
-        top = _top(buf, m, priority, p_max)
-        if top >= 0:
+        elif top >= 0:
             raw[i] = value[top]
             mode[i] = OVERRIDE
             winner[i] = behavior[top]
-            continue
-        num = 0.0
-        den = 0.0
-        lo = math.inf
-        hi = -math.inf
-        for q in range(m):
-            r = buf[q]
-            p = priority[r]
-            if p > 0.0:
-                x = value[r]
-                num += p * x
-                den += p
-                if x < lo:
-                    lo = x
-                if x > hi:
-                    hi = x
-        if den > 0.0:
+        elif den > 0.0:
             y = _bound(num / den, lo, hi)
+            raw[i] = y
             mode[i] = FUSED
+            defer[i] = not _finite(y)
         else:
-            y = _plain_mean(buf, m, value)
+            y = _bound(s / m, lo_a, hi_a)
+            raw[i] = y
             mode[i] = FALLBACK
-        raw[i] = y
-        defer[i] = not _finite(y)
+            defer[i] = not _finite(y)
 
 
 @njit(cache=True)
