@@ -299,3 +299,46 @@ def test_numbas_exp_is_libms_bit_for_bit() -> None:
                         rng.normal(0, 3, 100_000)])  # fmt: skip
     ref = np.array([math.exp(x) for x in a.tolist()])
     assert exps(a).tobytes() == ref.tobytes()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(["a", "b", "c", "d"]),
+            st.one_of(st.sampled_from([-1.0, -0.5, -0.0, 0.0, 0.25, 0.5, 1.0, 2.0]),
+                      st.floats(-3, 3, allow_nan=False)),
+            st.sampled_from([0.0, 1.0, 1.0, 2.0, 0.5, 7.0]),
+            st.integers(1, 400),
+        ),
+        min_size=1,
+        max_size=12,
+    ),
+    st.sampled_from(["damn", "damn:step=0.05,sigma=0.2", "damn:step=0.25,sigma=0.05",
+                     "damn:step=0.001,sigma=1"]),
+    st.sampled_from([(-1.0, 1.0), (-3.0, 3.0), (-np.inf, np.inf), (0.0, 0.5)]),
+)
+def test_damns_pruned_search_picks_the_per_tick_candidate(
+    votes: list[tuple[str, float, float, int]], policy: str, rng: tuple[float, float]
+) -> None:
+    """The compiled damn skips candidates that cannot win (branch and bound): on live sets
+    made for ties (mirror values, equal priorities, signed zeros) and several grids it picks
+    the per-tick policy's candidate, bit for bit."""
+    from bbs_replay import get_policy
+    from bbs_replay.runlog import EffectorSpec, votes_frame
+
+    rows = sorted(((k * 10**6, b, x, p, life * 10**6, k) for k, (b, x, p, life)
+                   in enumerate(votes)), key=lambda r: r[0])  # fmt: skip
+    frame = votes_frame({
+        "behavior": [r[1] for r in rows], "effector": ["e"] * len(rows),
+        "value": [r[2] for r in rows], "priority": [r[3] for r in rows],
+        "lifetime_ns": [r[4] for r in rows], "cast_ns": [r[0] for r in rows],
+        "arrival_ns": [r[0] for r in rows], "seq": [r[5] for r in rows],
+    })  # fmt: skip
+    ticks = np.arange(0, 50 * 10**6, 10**6, dtype=np.int64)
+    spec = EffectorSpec("e", rng[0], rng[1], Idle.hold(0.0))
+    pol = get_policy(policy)
+    for supersede in (True, False):
+        ref, got = (replay_effector(frame, ticks, spec, pol, p_max=P_MAX, supersede=supersede,
+                                    engine=e) for e in ("live", "batch"))  # fmt: skip
+        assert_same(got, ref)

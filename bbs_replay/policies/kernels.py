@@ -601,7 +601,6 @@ def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
     xs = np.empty(size)
     ws = np.empty(size)
     extra = np.empty(size)
-    cands = np.empty(2 * max_cands + size + 4)
     inv2s2 = 1.0 / (2.0 * sigma * sigma)
     for i in range(n):
         m = _gather(start, rows, i, behavior, include, buf)
@@ -655,76 +654,114 @@ def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
             defer[i] = True
             raw[i] = 0.0
             continue
-        g = 0
-        for k in range(k0, k1 + 1):
-            cands[g] = float(k) * step
-            g += 1
-        # the votes' values not already there (a set keeps the first of equal floats)
-        ne = 0
+        # each vote's value as the candidate set holds it: a set keeps the first of equal
+        # floats (the grid's ``k * step``, k0 <= k <= k1, then the votes' in order)
         for q in range(c):
             x = xs[q]
-            seen = False
-            lo_i = 0
-            hi_i = g
-            while lo_i < hi_i:  # the grid is strictly increasing
-                mid = (lo_i + hi_i) // 2
-                if cands[mid] < x:
-                    lo_i = mid + 1
-                else:
-                    hi_i = mid
-            if lo_i < g and cands[lo_i] == x:
-                seen = True
-            for p in range(ne):
+            extra[q] = x
+            kk = math.floor(x / step)
+            for k in range(kk - 1, kk + 2):
+                if k0 <= k <= k1 and float(k) * step == x:
+                    extra[q] = float(k) * step
+            for p in range(q):
                 if extra[p] == x:
-                    seen = True
-            if not seen:
-                extra[ne] = x
-                ne += 1
-        # merge: grid and extras are disjoint by value, so the order is unique
-        for p in range(1, ne):
-            x = extra[p]
-            s = p - 1
-            while s >= 0 and x < extra[s]:
-                extra[s + 1] = extra[s]
-                s -= 1
-            extra[s + 1] = x
-        total = g + ne
-        w_i = total - 1
-        gi = g - 1
-        ei = ne - 1
-        while ei >= 0:
-            if gi >= 0 and cands[gi] > extra[ei]:
-                cands[w_i] = cands[gi]
-                gi -= 1
-            else:
-                cands[w_i] = extra[ei]
-                ei -= 1
-            w_i -= 1
+                    extra[q] = extra[p]
         total_w = 0.0
         mean = 0.0
         for q in range(c):
             total_w += ws[q]
             mean += ws[q] * xs[q]
         mean /= total_w
-        best_c = cands[0]
-        b0 = -math.inf
-        b1 = 0.0
-        b2 = 0.0
-        for k in range(total):
-            cc = cands[k]
-            score = 0.0
-            for q in range(c):
-                d = cc - xs[q]
-                score += ws[q] * math.exp(-d * d * inv2s2)
-            k1_ = -abs(cc - mean)
-            k2_ = -abs(cc)
-            if _key_gt(score, k1_, k2_, b0, b1, b2):
-                best_c = cc
-                b0 = score
-                b1 = k1_
-                b2 = k2_
-        raw[i] = best_c
-        defer[i] = not _finite(best_c)
+        if not _finite(mean):  # NaN keys order differently: leave it to Python
+            defer[i] = True
+            raw[i] = 0.0
+            continue
+        raw[i] = _damn_best(k0, k1, step, extra, c, xs, ws, c, inv2s2, mean)
+        defer[i] = not _finite(raw[i])
+
+
+@njit(cache=True, inline="always")
+def _score(cc, xs, ws, c, inv2s2):
+    """A candidate's total, as ``_damn_pick`` adds it."""
+    score = 0.0
+    for q in range(c):
+        d = cc - xs[q]
+        score += ws[q] * math.exp(-d * d * inv2s2)
+    return score
+
+
+@njit(cache=True, inline="always")
+def _bound_score(c_lo, c_hi, xs, ws, c, inv2s2):
+    """An upper bound of the total of every candidate in ``[c_lo, c_hi]``: each vote's
+    kernel at its distance to the interval (0 inside)."""
+    ub = 0.0
+    for q in range(c):
+        x = xs[q]
+        d = 0.0
+        if x < c_lo:
+            d = c_lo - x
+        elif x > c_hi:
+            d = x - c_hi
+        ub += ws[q] * math.exp(-d * d * inv2s2)
+    return ub
+
+
+@njit(cache=True, inline="always")
+def _better(sc, k1_, k2_, cc, b0, b1, b2, best_c):
+    """Whether candidate ``cc`` replaces the best: a larger key, or an equal key and a
+    smaller candidate (the one Python's ascending scan meets first)."""
+    return _key_gt(sc, k1_, k2_, b0, b1, b2) or (
+        sc == b0 and k1_ == b1 and k2_ == b2 and cc < best_c
+    )
+
+
+@njit(cache=True)
+def _damn_best(k0, k1, step, extra, ne, xs, ws, c, inv2s2, mean):
+    """``_damn_pick``'s winner among the grid ``k * step`` (k0..k1) and the votes' values
+    (``extra``, as the candidate set holds them): the candidate of largest key
+    ``(score, -|c - mean|, -|c|)``, the smallest of equal keys, as Python's ascending scan
+    with ``>`` keeps it.
+
+    Why not that scan: it computes every candidate's total (hundreds per tick, each a sum of
+    exps). Branch and bound gives the same winner in any order: the candidates at the votes
+    are scored first (a high total), then blocks of grid candidates whose upper bound (with
+    a margin far above the rounding of a sum of exps) is below the best total so far are
+    skipped, since none of them can reach it, let alone tie; every other candidate is scored
+    exactly as the scan scores it."""
+    best_c = 0.0
+    b0 = -math.inf
+    b1 = 0.0
+    b2 = 0.0
+    for p in range(ne):
+        cc = extra[p]
+        sc = _score(cc, xs, ws, c, inv2s2)
+        k1_ = -abs(cc - mean)
+        k2_ = -abs(cc)
+        if _better(sc, k1_, k2_, cc, b0, b1, b2, best_c):
+            best_c, b0, b1, b2 = cc, sc, k1_, k2_
+    big = 32
+    small = 4
+    for s0 in range(k0, k1 + 1, big):
+        s1 = min(k1 + 1, s0 + big)
+        prune = b0 > 1e-290  # (subnormal totals: no margin is safe, score everything)
+        if prune and _bound_score(float(s0) * step, float(s1 - 1) * step, xs, ws, c,
+                                  inv2s2) * (1.0 + 1e-9) + 1e-300 < b0:  # fmt: skip
+            continue
+        for t0 in range(s0, s1, small):
+            t1 = min(s1, t0 + small)
+            if prune and _bound_score(float(t0) * step, float(t1 - 1) * step, xs, ws, c,
+                                      inv2s2) * (1.0 + 1e-9) + 1e-300 < b0:  # fmt: skip
+                continue
+            for k in range(t0, t1):
+                cc = float(k) * step
+                sc = _score(cc, xs, ws, c, inv2s2)
+                k1_ = -abs(cc - mean)
+                k2_ = -abs(cc)
+                if _better(sc, k1_, k2_, cc, b0, b1, b2, best_c):
+                    best_c, b0, b1, b2 = cc, sc, k1_, k2_
+    if b0 == -math.inf:  # no candidate at all cannot happen (the votes are candidates)
+        return math.nan
+    return best_c
 
 
 # --------------------------------------------------------------------------- attribution
