@@ -2,7 +2,8 @@
 
 Builds a synthetic vote stream of at least 1 million votes (two effectors, six behaviors at
 rates from 2 to 100 Hz, priorities including 0 and p_max, supersede on), prepares it once,
-then, for every built-in policy (and ``weighted`` with supersede off), in the same run:
+then, for every built-in policy with a batch form (all but ``twist_mux``, which reads
+triggers and sensor readings), and ``weighted`` with supersede off, in the same run:
 
 - ``batch``: the policy's compiled batch form (``replay_log(..., engine="batch")`` from the
   prepared log), median of ``--repeats``;
@@ -173,7 +174,7 @@ def main() -> None:
     prep_small = prepare(small)
     off = prepare(log, WhatIf(supersede=False))
     off_small = prepare(small, WhatIf(supersede=False))
-    cases = [(p.name, p, prep, prep_small) for p in available()]
+    cases = [(p.name, p, prep, prep_small) for p in available() if p.batch is not None]
     cases.insert(1, ("weighted, supersede off", get_policy("weighted"), off, off_small))
     for _, pol, pp, _ in cases:  # load (or compile) the kernels before timing
         replay_log(log, pol, engine="batch", prepared=pp)

@@ -22,7 +22,9 @@ def loudest(live: Sequence[Vote], ctx: FuseContext) -> float | None:
     return max(live, key=lambda v: abs(v.value)).value if live else None
 
 
-@njit(cache=True)
+# (no cache=True here: numba's cache finds a module again by its name, and a module loaded
+# from a path gets a name of bbs's making; in an importable package of yours, cache it)
+@njit
 def _loudest(start, rows, behavior, value, include, raw, mode, n_live, winner, defer):  # type: ignore[no-untyped-def]
     for i in range(start.shape[0] - 1):
         best, m = -1, 0

@@ -1,11 +1,13 @@
 """The one place that chooses an engine, and the replay of whole logs.
 
 - the **batch** engine (``batch.py``) serves a policy that has a batch form
-  (:meth:`~bbs_replay.policies.Policy.batchable`: every built-in), under any live rule and
-  supersede setting;
+  (:meth:`~bbs_replay.policies.Policy.batchable`: the ten of ``builtin.py``), under any
+  live rule and supersede setting;
 - the **generic** engine (``generic.py``) serves every policy: compiled live sets, the
   policy's per-tick function once per tick (a user's own policy without a batch form);
-- the **live** engine (``generic.py``) is the live effector's own loop, the reference.
+- the **live** engine (``generic.py``) is the live effector's own loop, the reference; it
+  also serves a policy on an effector whose ``EffectorEnv`` has triggers (event-driven) or
+  sensor readings (``twist_mux`` with locks).
 
 All give the same bits. :func:`replay_effector` decides between them; the analyzers ask it
 for "this effector under this policy, with only these behaviors" (``groups`` from
