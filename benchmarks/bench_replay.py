@@ -143,7 +143,7 @@ def compile_times() -> dict[str, float]:
         "import sys,time; sys.path.insert(0, 'benchmarks'); from bench_replay import *; "
         "log = synthetic_log(20000); from bbs_replay.policies import available; "
         "t0 = time.perf_counter(); "
-        "[replay_log(log, p, engine='batch') for p in available()]; "
+        "[replay_log(log, p, engine='batch') for p in available() if p.batch]; "
         "from analyzers.report import build_report; build_report(log); "
         "print(time.perf_counter() - t0)"
     )
