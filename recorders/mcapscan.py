@@ -27,6 +27,7 @@ import os
 import struct
 import zlib
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -538,7 +539,7 @@ def decompress(s: Scan, c: ChunkRef) -> bytes:
     return buf
 
 
-def _walk_records(buf: bytes) -> Iterator[tuple[int, int, int]]:
+def _walk_records(buf: bytes | memoryview) -> Iterator[tuple[int, int, int]]:
     """(opcode, offset, total length) of each record in a chunk's records."""
     pos, n = 0, len(buf)
     unpack = _HDR.unpack_from
@@ -574,7 +575,7 @@ class Batch:
     buf: np.ndarray  # uint8, padded with _PAD zero bytes
     offsets: dict[int, np.ndarray]  # channel id -> record offsets (int64) into buf
     log_times: dict[int, np.ndarray]  # channel id -> log times (uint64)
-    raw: bytes
+    raw: bytes | memoryview  # the same bytes as ``buf``
 
 
 def _index_entries(s: Scan, offset: int) -> tuple[int, np.ndarray]:
@@ -686,7 +687,124 @@ def _trusted(s: Scan, c: ChunkRef) -> dict[int, np.ndarray]:
     return out
 
 
+# -- parallel batch assembly -----------------------------------------------------------------
+# Why a hand-written path: the plain loop below decompresses one chunk after another on one
+# core and then joins the chunks into one buffer (a second copy of the whole batch, of cold
+# memory, which cost more than the decompression itself: 0.2 s of a 0.9 s load()). Here each
+# worker thread decompresses a contiguous run of the batch's chunks (zstandard and zlib.crc32
+# release the GIL) and copies each one, still hot in cache, straight into its slot of one
+# preallocated buffer; the CRCs are computed in the same threads. Everything that may note
+# damage (CRC mismatch, a wrong size, message index checks) is then judged in the calling
+# thread in chunk order, so notes and results are the same as the plain loop's; a group with
+# any chunk that does not hold takes the plain loop, which skips and names it.
+
+_POOL: ThreadPoolExecutor | None = None
+_WORKERS = max(1, min(8, os.cpu_count() or 1))
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=_WORKERS, thread_name_prefix="bbs-chunks")
+    return _POOL
+
+
+def _fill(
+    s: Scan, run: list[tuple[ChunkRef, int]], out: np.ndarray, want_crc: bool
+) -> list[tuple[int, int]]:
+    """Decompress each chunk of ``run`` into ``out`` at its slot; per chunk its decompressed
+    length and CRC (0 when not wanted). Pure: no damage is noted here."""
+    import zstandard
+
+    dctx = zstandard.ZstdDecompressor()
+    res = []
+    for c, at in run:
+        raw = s.data[c.records_offset : c.records_offset + c.records_length]
+        try:
+            buf = (
+                dctx.decompress(raw, max_output_size=c.uncompressed_size)
+                if c.compression == "zstd"
+                else raw
+            )
+        except Exception:
+            res.append((-1, 0))
+            continue
+        n = len(buf)
+        if n != c.uncompressed_size:
+            res.append((-1, 0))
+            continue
+        out[at : at + n] = np.frombuffer(buf, dtype=np.uint8)
+        res.append((n, zlib.crc32(buf) if want_crc and c.crc else 0))
+    return res
+
+
+def _batch_parallel(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch | None:
+    """The batch, built by worker threads; ``None`` when a chunk needs the plain loop."""
+    if any(c.bad is not None or c.compression not in ("", "zstd") for c in group):
+        return None
+    want_crc = not s.verified
+    if want_crc and any(not c.crc and not c.checked for c in group):
+        return None  # no CRC: its structure is walked, in the plain loop
+    slots, base = [], 0
+    for c in group:
+        slots.append((c, base))
+        base += c.uncompressed_size
+    out = np.empty(base + _PAD, dtype=np.uint8)
+    out[base:] = 0
+    k = min(_WORKERS, len(slots))
+    step = -(-len(slots) // k)
+    runs = [slots[i : i + step] for i in range(0, len(slots), step)]
+    if len(runs) == 1:
+        got = _fill(s, runs[0], out, want_crc)
+    else:
+        got = [r for part in _pool().map(lambda r: _fill(s, r, out, want_crc), runs) for r in part]
+    for (c, _at), (n, crc) in zip(slots, got, strict=True):
+        if n < 0 or (want_crc and not c.checked and c.crc and crc != c.crc):
+            return None  # the plain loop names the damage
+    offs: dict[int, list[np.ndarray]] = {}
+    times: dict[int, list[np.ndarray]] = {}
+    view = memoryview(out)  # type: ignore[arg-type]
+    for c, at in slots:
+        c.checked = True
+        index = None
+        if c.message_index is not None:
+            if s.verified:
+                index = _trusted(s, c)
+            else:
+                index = _indexed(s, c, bytes(view[at : at + c.uncompressed_size]))
+        if index is not None:
+            for cid, entries in index.items():
+                if channels is not None and cid not in channels:
+                    continue
+                offs.setdefault(cid, []).append(entries[:, 1].astype(np.int64) + at)
+                times.setdefault(cid, []).append(entries[:, 0])
+        else:
+            _walk_into(view[at : at + c.uncompressed_size], at, channels, offs, times)
+    return _finish_batch(view, offs, times, out)
+
+
+def _walk_into(
+    buf: Any, base: int, channels: set[int] | None,
+    offs: dict[int, list[np.ndarray]], times: dict[int, list[np.ndarray]],
+) -> None:  # fmt: skip
+    """Each channel's message offsets (plus ``base``) and log times, by walking ``buf``."""
+    found: dict[int, list[int]] = {}
+    tfound: dict[int, list[int]] = {}
+    for opcode, off, _ln in _walk_records(buf):
+        if opcode == Opcode.MESSAGE:
+            cid, _seq, t = MESSAGE_KEYS.unpack_from(buf, off + MESSAGE_CHANNEL_AT)
+            if channels is None or cid in channels:
+                found.setdefault(cid, []).append(off + base)
+                tfound.setdefault(cid, []).append(t)
+    for cid, lst in found.items():
+        offs.setdefault(cid, []).append(np.asarray(lst, dtype=np.int64))
+        times.setdefault(cid, []).append(np.asarray(tfound[cid], dtype=np.uint64))
+
+
 def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
+    fast = _batch_parallel(s, group, channels)
+    if fast is not None:
+        return fast
     parts: list[bytes] = []
     offs: dict[int, list[np.ndarray]] = {}
     times: dict[int, list[np.ndarray]] = {}
@@ -705,17 +823,7 @@ def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
                 offs.setdefault(cid, []).append(entries[:, 1].astype(np.int64) + base)
                 times.setdefault(cid, []).append(entries[:, 0])
         else:
-            found: dict[int, list[int]] = {}
-            tfound: dict[int, list[int]] = {}
-            for opcode, off, _ln in _walk_records(buf):
-                if opcode == Opcode.MESSAGE:
-                    cid, _seq, t = MESSAGE_KEYS.unpack_from(buf, off + MESSAGE_CHANNEL_AT)
-                    if channels is None or cid in channels:
-                        found.setdefault(cid, []).append(off + base)
-                        tfound.setdefault(cid, []).append(t)
-            for cid, lst in found.items():
-                offs.setdefault(cid, []).append(np.asarray(lst, dtype=np.int64))
-                times.setdefault(cid, []).append(np.asarray(tfound[cid], dtype=np.uint64))
+            _walk_into(buf, base, channels, offs, times)
         parts.append(buf)
         base += len(buf)
     parts.append(bytes(_PAD))
@@ -739,18 +847,22 @@ def _loose_batch(s: Scan, channels: set[int] | None) -> Batch:
 
 
 def _finish_batch(
-    raw: bytes, offs: dict[int, list[np.ndarray]], times: dict[int, list[np.ndarray]]
+    raw: bytes | memoryview,
+    offs: dict[int, list[np.ndarray]],
+    times: dict[int, list[np.ndarray]],
+    buf: np.ndarray | None = None,
 ) -> Batch:
     offsets = {cid: np.concatenate(v) for cid, v in offs.items()}
     log_times = {cid: np.concatenate(times[cid]).astype(np.uint64) for cid in offs}
-    return Batch(np.frombuffer(raw, dtype=np.uint8), offsets, log_times, raw)
+    return Batch(np.frombuffer(raw, dtype=np.uint8) if buf is None else buf, offsets, log_times,
+                 raw)  # fmt: skip
 
 
-def message_at(raw: bytes, off: int) -> tuple[int, bytes]:
+def message_at(raw: bytes | memoryview, off: int) -> tuple[int, bytes]:
     """``(log time, data)`` of the Message record at ``raw[off:]``."""
     (length,) = struct.unpack_from("<Q", raw, off + MESSAGE_LENGTH_AT)
     (t,) = struct.unpack_from("<Q", raw, off + MESSAGE_LOG_TIME_AT)
-    return int(t), raw[off + MESSAGE_DATA_AT : off + RECORD_HEADER_SIZE + length]
+    return int(t), bytes(raw[off + MESSAGE_DATA_AT : off + RECORD_HEADER_SIZE + length])
 
 
 def file_size(path: str | Path) -> int:
