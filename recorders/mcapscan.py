@@ -244,7 +244,7 @@ def _summary_records(s: Scan, summary_start: int, fpos: int) -> None:
         if _schema_or_channel(s, opcode, body):
             pass
         elif opcode == Opcode.CHUNK_INDEX:
-            chunk_indexes.append(_parse(ChunkIndex, body))
+            chunk_indexes.append(_chunk_index(body))
         elif opcode == Opcode.METADATA_INDEX:
             meta_indexes.append(_parse(MetadataIndex, body))
         elif opcode == Opcode.STATISTICS:
@@ -282,6 +282,34 @@ def _summary_records(s: Scan, summary_start: int, fpos: int) -> None:
     _check_data_crc(s, summary_start - _DATA_END_SIZE)
     if not s.channels and s.chunks:
         _walk_chunks_for_channels(s)
+
+
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")
+_OFFSET_ENTRY = struct.Struct("<HQ")
+
+
+def _chunk_index(body: memoryview) -> ChunkIndex:
+    """A ChunkIndex record parsed with ``struct``. Why not ``mcap``'s own parser: it reads
+    field by field through a stream (about 40 µs a record, 0.05 s of a 1000-chunk file's
+    load()); this is the same fields in the same order, and raises on a record that does not
+    parse (``struct.error``, ``ValueError``), which the caller takes as a damaged summary."""
+    start_t, end_t, offset, length, map_len = _CHUNK_INDEX_HEAD.unpack_from(body, 0)
+    p = _CHUNK_INDEX_HEAD.size
+    if map_len % _OFFSET_ENTRY.size or p + map_len > len(body):
+        raise ValueError("a chunk index's message index offsets do not parse")
+    offsets = dict(_OFFSET_ENTRY.iter_unpack(body[p : p + map_len]))
+    p += map_len
+    index_length, clen = struct.unpack_from("<QI", body, p)
+    p += 12
+    if p + clen + 16 > len(body):
+        raise ValueError("a chunk index's compression does not parse")
+    compression = bytes(body[p : p + clen]).decode()
+    compressed, uncompressed = struct.unpack_from("<QQ", body, p + clen)
+    return ChunkIndex(
+        message_start_time=start_t, message_end_time=end_t, chunk_start_offset=offset,
+        chunk_length=length, message_index_offsets=offsets, message_index_length=index_length,
+        compression=compression, compressed_size=compressed, uncompressed_size=uncompressed,
+    )  # fmt: skip
 
 
 class _UnchunkedError(_BadError):
