@@ -313,19 +313,15 @@ def decode_template(
                 mask[k] = 0x80  # a varint's length is fixed by its continuation bits
     want = np.frombuffer(data + bytes(width - size), dtype="<u8")
     m64 = np.frombuffer(bytes(mask), dtype="<u8")
-    # Why no (messages x width) block: each structural word and each field is gathered
-    # straight from the buffer's unaligned 8-byte view at ``start + offset`` (one fancy-index
-    # pass per word), which skips copying every message's bytes and then every column out of
-    # that copy again (it halved this function's time on the benchmark log).
-    if start.size and int(start.max()) + width > v.n:
-        return np.zeros(start.size, dtype=bool), {}
+    strided = np.lib.stride_tricks.as_strided(v.u8, shape=(v.n - width + 1, width), strides=(1, 1))
+    block8 = strided[start]  # (n, width): each message's bytes
+    block = block8.view("<u8")  # the same, 8 bytes at a time
     ok = np.ones(start.size, dtype=bool)
     for j in np.flatnonzero(m64).tolist():
-        ok &= (v.u64[start + 8 * j] & m64[j]) == (want[j] & m64[j])
+        ok &= (block[:, j] & m64[j]) == (want[j] & m64[j])
     consts: dict[str, bytes] = {}
-    every = bool(ok.all())
-    sel = rows if every else rows[ok]
-    mine = start if every else start[ok]
+    sel = rows[ok]
+    mine = block8[ok] if not ok.all() else block8
     for num, wt, _structure, at, ln in template:
         target = by_number.get(num)
         if target is None:
@@ -338,20 +334,14 @@ def decode_template(
             consts[name] = data[at : at + ln]
             col.present[sel] = True
             continue
-        word = v.u64[mine + at]
         if wt == 1:
-            raw = word
+            raw = np.ascontiguousarray(mine[:, at : at + 8]).view("<u8").ravel()
         elif wt == 5:
-            raw = word & np.uint64(0xFFFFFFFF)
-        else:  # a varint of ln bytes (at most 10): 7 bits from each
-            raw = word & np.uint64(0x7F)
-            for k in range(1, min(ln, 8)):
-                raw |= ((word >> np.uint64(8 * k)) & np.uint64(0x7F)) << np.uint64(7 * k)
-            if ln > 8:
-                hi = v.u64[mine + at + 8]
-                for k in range(8, ln):
-                    part = (hi >> np.uint64(8 * (k - 8))) & np.uint64(0x7F)
-                    raw |= part << np.uint64(7 * k) if 7 * k < 64 else np.uint64(0)
+            raw = np.ascontiguousarray(mine[:, at : at + 4]).view("<u4").ravel().astype(np.uint64)
+        else:
+            raw = np.zeros(mine.shape[0], dtype=np.uint64)
+            for k in range(ln):
+                raw |= (mine[:, at + k].astype(np.uint64) & np.uint64(0x7F)) << np.uint64(7 * k)
         _store(col, kind, raw, sel)
         col.present[sel] = True
     return ok, consts
