@@ -373,7 +373,9 @@ class RunState:
                 elif cls == _WORLD:
                     assert world is not None
                     world.step(t, self.physics_period_ns)
-                    snap = snapshot(t) if snapshot is not None else None
+                    # no sink, no snapshot: nothing would receive it (and a world must not
+                    # depend on being asked for one)
+                    snap = snapshot(t) if snapshot is not None and self.sinks else None
                     if snap is not None:
                         for s in self.sinks:
                             s.world(t, snap)

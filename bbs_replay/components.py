@@ -71,6 +71,8 @@ def check_reading(fields: Mapping[str, str], data: object) -> str | None:
     ``None``: it must be a mapping of declared field names (missing ones are the type's
     default, as in protobuf) to values of the declared type that the log can hold (an
     int64 in range, a double, a bool, a UTF-8 string, or a list of them). Never raises."""
+    if type(data) is dict and _plain_ok(fields, data):
+        return None
     if not isinstance(data, Mapping):
         return f"must be a mapping of its fields, got {type(data).__name__}"
     try:
@@ -100,6 +102,47 @@ def check_reading(fields: Mapping[str, str], data: object) -> str | None:
 
 
 _OK = object()
+
+# Why a fast path: every reading of every sensor is checked (user code is never trusted), and
+# the general check (ABC ``isinstance`` per value, ``float()`` to probe each double) was the
+# largest single cost of a simulated run. ``_plain_ok`` accepts, with exact-type tests only,
+# the common case of a plain dict of plain values (``float``, ``int`` in int64 range, ``bool``,
+# ASCII ``str``, and lists of them); it returns False for anything else, which then goes
+# through the general check above, so it accepts exactly a subset of what that accepts.
+_PLAIN: dict[str, type] = {"double": float, "int64": int, "bool": bool, "string": str}
+
+
+def _plain_value(ftype: type, v: object) -> bool:
+    t = type(v)
+    if t is not ftype:
+        return ftype is float and t is int and -_I64 <= v < _I64  # type: ignore[operator]
+    if t is int:
+        return -_I64 <= v < _I64  # type: ignore[operator]
+    if t is str:
+        return v.isascii()  # type: ignore[attr-defined,no-any-return]
+    return True
+
+
+def _plain_ok(fields: Mapping[str, str], data: dict[Any, Any]) -> bool:
+    for key, value in data.items():
+        ftype = fields.get(key) if type(key) is str else None
+        if ftype is None:
+            return False
+        if ftype.startswith("repeated "):
+            want = _PLAIN.get(ftype[9:])
+            if want is None or type(value) is not list:
+                return False
+            if want is float:
+                for x in value:
+                    if type(x) is not float and not _plain_value(float, x):
+                        return False
+            elif not all(_plain_value(want, x) for x in value):
+                return False
+        else:
+            want = _PLAIN.get(ftype)
+            if want is None or not _plain_value(want, value):
+                return False
+    return True
 
 
 def _show(x: object) -> str:

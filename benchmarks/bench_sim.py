@@ -1,19 +1,80 @@
-"""Benchmark: how much faster than real time the boat simulation runs.
+"""Benchmark: how much faster than real time the boat simulation runs, and what recording costs.
 
     python benchmarks/bench_sim.py [--scenario default] [--seeds 5] [--policy weighted]
+                                   [--rounds 3] [--baseline DIR]
 
-Runs the scenario for each seed with no sink (the pure simulation and runtime cost) and with
-a MemorySink (every reading, vote, output and snapshot kept), and prints the simulated time,
-the wall time and their ratio.
+Runs the scenario for each seed with no sink (the pure simulation and runtime cost), with a
+MemorySink (every reading, vote, output and snapshot kept) and with an ``McapRecorder``
+(zstd, the world's geometry, as ``bbs record`` writes it), the three alternated run by run so
+that load from other jobs on the machine hits them alike, and prints for each the simulated
+time, the wall time and their ratio, and the share of the recorded runs' wall time spent
+recording (issue 17: >= 1000x real time without recording, recording <= 20%).
+
+``--baseline DIR`` (a checkout of another commit, e.g. ``git archive main | tar -x -C DIR``)
+runs this script there and here alternately, ``--rounds`` times each, in fresh processes, and
+prints each side's medians and the ratio: the before/after in one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
+from typing import Any
 
-from bbs_replay import MemorySink
-from bbs_replay.sim import load_scenario, simulate
+
+def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
+    from bbs_replay import MemorySink
+    from bbs_replay.sim import build, load_scenario, simulate
+    from recorders.recorder import McapRecorder
+
+    sc = load_scenario(scenario)
+    geometry = build(sc).world.geometry()
+    walls = {"no sink": 0.0, "MemorySink": 0.0, "McapRecorder": 0.0}
+    sim_ns = events = 0
+    with tempfile.TemporaryDirectory() as d:
+        simulate(sc, seed=0, policy=policy)  # warm up (imports, caches)
+        for seed in range(seeds):
+            for label in walls:
+                if label == "no sink":
+                    sinks: list[Any] = []
+                elif label == "MemorySink":
+                    sinks = [MemorySink()]
+                else:
+                    sinks = [McapRecorder(Path(d) / f"{seed}.mcap", geometry=geometry)]
+                t0 = time.perf_counter()
+                s = simulate(sc, seed=seed, policy=policy, sinks=sinks)
+                walls[label] += time.perf_counter() - t0
+            sim_ns += s.end_ns
+            events += s.readings + s.votes + s.outputs
+    sim_s = sim_ns / 1e9
+    import bbs_replay
+
+    return {
+        "tree": str(Path(bbs_replay.__file__).parent.parent),
+        "sim_s": sim_s,
+        "seeds": seeds,
+        "events": events,
+        "wall": walls,
+        "x": {k: sim_s / v for k, v in walls.items()},
+        "share": (walls["McapRecorder"] - walls["no sink"]) / walls["McapRecorder"],
+    }
+
+
+def show(r: dict[str, Any], prefix: str = "") -> None:
+    for label, wall in r["wall"].items():
+        print(
+            f"{prefix}{label:>12}: {r['sim_s']:7.1f} s simulated in {wall:5.2f} s wall "
+            f"({wall / r['seeds']:.3f} s per run): {r['x'][label]:6.0f}x real time, "
+            f"{r['events'] / wall:,.0f} readings+votes+outputs/s"
+        )
+    print(f"{prefix}recording share of a recorded run: {r['share']:.1%} (target <= 20%)")
 
 
 def main() -> None:
@@ -21,26 +82,41 @@ def main() -> None:
     ap.add_argument("--scenario", default="default")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--policy", default="weighted")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--baseline", type=Path, default=None, help="another checkout to compare")
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    sc = load_scenario(args.scenario)
-    print(f"scenario {sc.name!r}, policy {args.policy!r}, seeds 0..{args.seeds - 1}")
-    for label, with_sink in (("no sink", False), ("MemorySink", True)):
-        sim_ns = 0
-        wall = 0.0
-        events = 0
-        for seed in range(args.seeds):
-            sinks = [MemorySink()] if with_sink else []
-            t0 = time.perf_counter()
-            s = simulate(sc, seed=seed, policy=args.policy, sinks=sinks)
-            wall += time.perf_counter() - t0
-            sim_ns += s.end_ns
-            events += s.readings + s.votes + s.outputs
-        sim_s = sim_ns / 1e9
-        print(
-            f"{label:>10}: {sim_s:7.1f} s simulated in {wall:5.2f} s wall "
-            f"({sim_s / args.seeds:.1f} s per run, {wall / args.seeds:.2f} s wall per run): "
-            f"{sim_s / wall:6.0f}x real time, {events / wall:,.0f} readings+votes+outputs/s"
-        )
+    if args.json:
+        print(json.dumps(measure(args.scenario, args.seeds, args.policy)))
+        return
+    print(f"scenario {args.scenario!r}, policy {args.policy!r}, seeds 0..{args.seeds - 1}")
+    if args.baseline is None:
+        show(measure(args.scenario, args.seeds, args.policy))
+        return
+    here = Path(__file__).resolve().parent.parent
+    sides = {"baseline": args.baseline.resolve(), "this tree": here}
+    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in sides}
+    cmd = [sys.executable, str(here / "benchmarks" / "bench_sim.py"), "--json", "--scenario",
+           args.scenario, "--seeds", str(args.seeds), "--policy", args.policy]  # fmt: skip
+    for _ in range(args.rounds):
+        for name, root in sides.items():
+            out = subprocess.run(cmd, cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
+                                 capture_output=True, text=True, check=True)  # fmt: skip
+            r = json.loads(out.stdout)
+            assert Path(r["tree"]).resolve() == root, (r["tree"], root)
+            runs[name].append(r)
+    med: dict[str, dict[str, float]] = {}
+    for name, rs in runs.items():
+        med[name] = {k: statistics.median(r["x"][k] for r in rs) for k in rs[0]["x"]}
+        med[name]["share"] = statistics.median(r["share"] for r in rs)
+        print(f"{name} ({sides[name]}), medians of {args.rounds} rounds:")
+        for k in rs[0]["x"]:
+            xs = ", ".join(f"{r['x'][k]:.0f}" for r in rs)
+            print(f"  {k:>12}: {med[name][k]:6.0f}x real time ({xs})")
+        shares = ", ".join(f"{r['share']:.1%}" for r in rs)
+        print(f"  recording share: {med[name]['share']:.1%} ({shares})")
+    for k in runs["baseline"][0]["x"]:
+        print(f"ratio {k}: {med['this tree'][k] / med['baseline'][k]:.2f}x the baseline")
 
 
 if __name__ == "__main__":

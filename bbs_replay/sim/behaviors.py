@@ -28,6 +28,7 @@ from .scenario import (
 
 SPEED = "speed"
 TURN = "turn_rate"
+_THIRTY_DEG = math.radians(30)
 
 
 def _wrap(a: float) -> float:
@@ -193,6 +194,8 @@ class AvoidObstacle(_SimBehavior):
         self.p_max = p_max
         self.cruise = cruise_mps
         self.side = 0.0
+        self._angles: list[float] = []
+        self._weights: list[float] = []
 
     def setup(self) -> None:
         self.side = 0.0
@@ -207,12 +210,17 @@ class AvoidObstacle(_SimBehavior):
         front = safe
         push_left = push_right = 0.0  # how much the near echoes on each side threaten
         free_left = free_right = 0.0
-        for a, r in zip(sonar["angles"], sonar["ranges"], strict=True):
-            # a beam matters as if nearer the more it points ahead
-            weight = s.side_weight + (1.0 - s.side_weight) * max(math.cos(a), 0.0)
+        angles = sonar["angles"]
+        if angles != self._angles:  # the beams' weights, computed once per fan
+            self._angles = list(angles)
+            self._weights = [
+                s.side_weight + (1.0 - s.side_weight) * max(math.cos(a), 0.0) for a in angles
+            ]
+        for a, r, weight in zip(angles, sonar["ranges"], self._weights, strict=True):
+            # a beam matters as if nearer the more it points ahead (weight)
             closeness = max(0.0, (safe - r) / safe) * weight
             clear = min(clear, safe - (safe - r) * weight if r < safe else r)
-            if abs(a) <= math.radians(30):
+            if abs(a) <= _THIRTY_DEG:
                 front = min(front, r)
             if a > 1e-9:
                 push_left += closeness

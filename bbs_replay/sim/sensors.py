@@ -147,23 +147,30 @@ class Sonar(_SimSensor):
         noise = self.spec.noise_m
         dropout = self.spec.dropout
         width = w.width
-        obstacles = [(m.x - b.x, m.y - b.y, m.radius) for m in w.movers]
+        # per obstacle, what every beam uses: its offset, its squared distance and radius
+        # (hoisted out of the beam loop; each is the same float the loop computed)
+        bx, by, heading = b.x, b.y, b.heading
+        obstacles = []
+        for m in w.movers:
+            ox, oy, rad = m.x - bx, m.y - by, m.radius
+            obstacles.append((ox, oy, rad, ox * ox + oy * oy, rad * rad))
+        cos, sin, sqrt = math.cos, math.sin, math.sqrt
         ranges: list[float] = []
         for a in self.angles:
-            h = b.heading + a
-            ux, uy = math.cos(h), math.sin(h)
+            h = heading + a
+            ux, uy = cos(h), sin(h)
             r = max_r
             if uy < -1e-9:
-                r = min(r, -b.y / uy)
+                r = min(r, -by / uy)
             elif uy > 1e-9:
-                r = min(r, (width - b.y) / uy)
-            for ox, oy, rad in obstacles:
+                r = min(r, (width - by) / uy)
+            for ox, oy, rad, d2, rad2 in obstacles:
                 along = ox * ux + oy * uy
                 if along <= 0.0 or along - rad >= r:
                     continue
-                perp2 = ox * ox + oy * oy - along * along
-                if perp2 < rad * rad:
-                    r = min(r, along - math.sqrt(rad * rad - perp2))
+                perp2 = d2 - along * along
+                if perp2 < rad2:
+                    r = min(r, along - sqrt(rad2 - perp2))
             if rand() < dropout:
                 r = max_r
             elif r < max_r:

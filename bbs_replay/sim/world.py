@@ -262,26 +262,46 @@ class CanalWorld:
 
     def _update_clearance(self) -> None:
         """Clearance of the hull to the banks and obstacles; a new contact is a collision,
-        after which the boat is pushed back out and stopped."""
+        after which the boat is pushed back out and stopped.
+
+        Runs at every physics step, so it is written with locals and without building a set
+        when nothing touches (the common case); the arithmetic is the plain one, operation
+        for operation, so that a run's bytes do not depend on this form."""
         b = self.boat
         r = b.radius
-        clear = min(b.y - r, self.width - b.y - r)
-        touching: set[str] = set()
-        if b.y - r < 0.0:
-            touching.add("bank_right")
+        by = b.y
+        width = self.width
+        a, c = by - r, width - by - r
+        clear = c if c < a else a  # min(a, c): the same float, NaN too
+        touching: set[str] | None = None
+        if by - r < 0.0:
+            touching = {"bank_right"}
             b.y = r
-        elif b.y + r > self.width:
-            touching.add("bank_left")
-            b.y = self.width - r
+        elif by + r > width:
+            touching = {"bank_left"}
+            b.y = width - r
+        hypot = math.hypot
         for m in self.movers:
-            dx, dy = b.x - m.x, b.y - m.y
-            d = math.hypot(dx, dy)
+            bx, by = b.x, b.y
+            dx, dy = bx - m.x, by - m.y
+            d = hypot(dx, dy)
             c = d - r - m.radius
-            clear = min(clear, c)
+            if c < clear:
+                clear = c
             if c < 0.0:
+                if touching is None:
+                    touching = set()
                 touching.add(m.name)
                 push = (r + m.radius) / d if d > 0 else 1.0
                 b.x, b.y = m.x + dx * push, m.y + dy * push
+        if touching is None:
+            if self.in_contact:
+                self.in_contact = set()
+            if clear < 0.0:
+                clear = 0.0
+            if clear < self.min_clearance:
+                self.min_clearance = clear
+            return
         if touching:
             new = touching - self.in_contact
             if new:
