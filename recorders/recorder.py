@@ -71,6 +71,105 @@ def _output_struct(winner: bytes, eff: bytes) -> struct.Struct:
     )
 
 
+# Why a hand-written reading encoder: a sensor reading through upb (build the message object
+# from the dict, then serialize) cost about 6 µs, the recorder's largest cost per record in a
+# simulated run. ``_reading_encoder`` derives, from a sensor's declared fields (field ``i`` is
+# number ``i + 1``, as ``schemas.sensor_file`` declares it), an encoder that writes the same
+# bytes upb writes (fields in number order, proto3 defaults omitted bit for bit, so ``-0.0``
+# is written and ``0.0`` is not; repeated scalars packed, repeated strings not), for readings
+# of plain values only (exact ``float``, ``int``, ``bool``, ``str`` and lists of them, as the
+# runtime's check lets through). Anything else returns ``None`` and goes through upb, which
+# also raises the errors. ``tests/test_log_bytes.py`` checks the two against each other.
+_U64 = (1 << 64) - 1
+_ZERO_D = struct.pack("<d", 0.0)
+
+
+def _reading_encoder(fields: Mapping[str, str]) -> Any:
+    from bbs_replay.layout import varint
+
+    plan: list[tuple[str, bytes, str]] = []
+    for i, (name, ftype) in enumerate(fields.items()):
+        number = i + 1
+        wire = 2 if ftype.startswith("repeated ") or ftype == "string" else (
+            1 if ftype == "double" else 0)  # fmt: skip
+        plan.append((name, varint(number << 3 | wire), ftype))
+    known = frozenset(fields)
+    pack_d = struct.Struct("<d").pack
+
+    def encode(data: Any) -> bytes | None:
+        if type(data) is not dict or not known.issuperset(data):
+            return None
+        out = []
+        for name, key, ftype in plan:
+            v = data.get(name)
+            if v is None:
+                if name in data:
+                    return None
+                continue
+            t = type(v)
+            if ftype == "double":
+                if t is not float:
+                    return None
+                b = pack_d(v)
+                if b != _ZERO_D:
+                    out.append(key + b)
+            elif ftype == "repeated double":
+                if t is not list:
+                    return None
+                if v:
+                    for x in v:
+                        if type(x) is not float:
+                            return None
+                    n = len(v)
+                    out.append(key + varint(8 * n) + struct.pack(f"<{n}d", *v))
+            elif ftype == "int64":
+                if t is not int or not -(1 << 63) <= v < 1 << 63:
+                    return None
+                if v:
+                    out.append(key + varint(v & _U64))
+            elif ftype == "bool":
+                if t is not bool:
+                    return None
+                if v:
+                    out.append(key + b"\x01")
+            elif ftype == "string":
+                if t is not str:
+                    return None
+                if v:
+                    try:
+                        e = v.encode()
+                    except UnicodeEncodeError:
+                        return None
+                    out.append(key + varint(len(e)) + e)
+            elif ftype == "repeated string":
+                if t is not list:
+                    return None
+                for x in v:
+                    if type(x) is not str:
+                        return None
+                    try:
+                        e = x.encode()
+                    except UnicodeEncodeError:
+                        return None
+                    out.append(key + varint(len(e)) + e)
+            elif ftype == "repeated int64":
+                if t is not list:
+                    return None
+                if v:
+                    parts = []
+                    for x in v:
+                        if type(x) is not int or not -(1 << 63) <= x < 1 << 63:
+                            return None
+                        parts.append(varint(x & _U64))
+                    body = b"".join(parts)
+                    out.append(key + varint(len(body)) + body)
+            else:
+                return None
+        return b"".join(out)
+
+    return encode
+
+
 class _Guarded:
     """The recorder's stream: a write error (a full disk) becomes a :class:`WriteError`
     naming the file, and is remembered so that ``finish`` only closes what it can."""
@@ -276,20 +375,25 @@ class McapRecorder(BaseSink):
         w, schemas = self._w, self._schemas
         if w is None or schemas is None:
             return
-        cls = self._sensor_cls.get(reading.sensor)
-        if cls is None:
+        ch = self._sensor_cls.get(reading.sensor)
+        if ch is None:
             full = schemas.sensor_types.get(reading.sensor)
             if full is None:
                 raise ConfigError(f"sensor {reading.sensor!r} is not in the run's agent")
-            cls = self._sensor_cls[reading.sensor] = schemas.message_class(full)
-            self._channel(f"/bbs/sensors/{reading.sensor}", full)
-        try:  # upb builds and serializes faster than any pure-Python encoder
-            data = cls(**reading.data).SerializeToString()
-        except (TypeError, ValueError) as err:
-            raise ConfigError(
-                f"sensor {reading.sensor!r}: reading does not fit its declared fields: {err}"
-            ) from err
-        cid = self._topic_ch[f"/bbs/sensors/{reading.sensor}"]
+            cid = self._channel(f"/bbs/sensors/{reading.sensor}", full)
+            ch = self._sensor_cls[reading.sensor] = (
+                cid, schemas.message_class(full),
+                _reading_encoder(schemas.sensor_fields[reading.sensor]),
+            )  # fmt: skip
+        cid, cls, fast = ch
+        data = fast(reading.data)
+        if data is None:  # not plain values: upb converts, or names what does not fit
+            try:
+                data = cls(**reading.data).SerializeToString()
+            except (TypeError, ValueError) as err:
+                raise ConfigError(
+                    f"sensor {reading.sensor!r}: reading does not fit its declared fields: {err}"
+                ) from err
         w.add_message(cid, reading.t_ns, reading.t_ns, data)
         self.counts["readings"] += 1
         self.last_t_ns = reading.t_ns

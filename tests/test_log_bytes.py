@@ -63,3 +63,39 @@ def test_two_recordings_of_one_seed_under_load_are_byte_identical(tmp_path: Path
     with paths[0].open("rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and len(summary.chunk_indexes) > 100  # time-closed chunks
+
+
+def test_hand_encoded_readings_are_upb_bytes() -> None:
+    """The recorder's hand-written reading encoder writes what upb writes, bit for bit
+    (defaults omitted, -0.0 kept, NaN payloads, negative ints, UTF-8, empty lists), and
+    leaves what is not plain to upb."""
+    import math
+    import random
+
+    from recorders.recorder import _reading_encoder
+    from recorders.schemas import SchemaSet
+
+    fields = {
+        "d": "double", "i": "int64", "b": "bool", "s": "string", "rd": "repeated double",
+        "ri": "repeated int64", "rs": "repeated string",
+    }  # fmt: skip
+    cls = SchemaSet({"probe": fields}).message_class("bbs.v1.sensors.Probe")
+    enc = _reading_encoder(fields)
+    rng = random.Random(17)
+    doubles = [0.0, -0.0, 1.5, -2.25, math.inf, -math.inf, math.nan, 1e-310, 5e300]
+    ints = [0, 1, -1, 127, 128, -(2**63), 2**63 - 1, 300]
+    strings = ["", "a", "é", "boat/1", "水"]
+    for _ in range(2000):
+        data: dict[str, object] = {}
+        for name, ftype in fields.items():
+            if rng.random() < 0.3:
+                continue
+            pool: list[object] = {"double": doubles, "int64": ints, "bool": [True, False],
+                                  "string": strings}[ftype.removeprefix("repeated ")]  # fmt: skip
+            if ftype.startswith("repeated "):
+                data[name] = [rng.choice(pool) for _ in range(rng.randint(0, 4))]
+            else:
+                data[name] = rng.choice(pool)
+        assert enc(data) == cls(**data).SerializeToString(), data
+    for odd in ({"d": 1}, {"i": True}, {"x": 1.0}, {"rd": (1.0,)}, {"s": "\ud800"}, {"d": None}):
+        assert enc(odd) is None, odd

@@ -140,13 +140,13 @@ def _stamp_bytes(t_ns: int) -> bytes:
     return _STAMP_SEC + varint(sec & _U64) + _STAMP_NSEC + varint(nsec)
 
 
+#: the identity orientation of an upright cylinder, packed once
+_UPRIGHT = _POSE_ORI + _QUAT4.pack(_QX, 0.0, _QY, 0.0, _QZ, 0.0, _QW, 1.0)
+
+
 def _cylinder(x: float, y: float, r: float) -> bytes:
     """foxglove.CylinderPrimitive: a 1 m high disc of radius ``r`` standing at (x, y)."""
-    pose = len_field(
-        _CYL_POSE,
-        _POSE_POS + _VEC3.pack(_VX, x, _VY, y, _VZ, 0.5)
-        + _POSE_ORI + _QUAT4.pack(_QX, 0.0, _QY, 0.0, _QZ, 0.0, _QW, 1.0),
-    )  # fmt: skip
+    pose = len_field(_CYL_POSE, _POSE_POS + _VEC3.pack(_VX, x, _VY, y, _VZ, 0.5) + _UPRIGHT)
     size = len_field(_CYL_SIZE, _VEC3.pack(_VX, 2 * r, _VY, 2 * r, _VZ, 1.0))
     return pose + size + _UNIT_SCALES + _MOVER_COLOR
 
@@ -178,6 +178,7 @@ class CanalEncoder:
         except (TypeError, ValueError, AttributeError) as err:
             raise ConfigError(f"world snapshot: malformed movers: {err}") from err
         out: list[tuple[str, bytes]] = []
+        stamp = _stamp_bytes(t_ns)  # the same Timestamp in the pose, the tf and the scene
         if isinstance(boat, Mapping):
             x, y = float(boat.get("x", 0.0)), float(boat.get("y", 0.0))
             heading = float(boat.get("heading", 0.0))
@@ -192,21 +193,20 @@ class CanalEncoder:
                 )
                 state += _WS_MOVER + varint(len(body)) + body
             out.append((STATE_TOPIC, state))
-            pose = len_field(_IN_FRAME_STAMP, _stamp_bytes(t_ns)) + _WORLD_ID + len_field(
-                _IN_FRAME_POSE,
-                _POSE_POS + _VEC3.pack(_VX, x, _VY, y, _VZ, 0.0)
-                + _POSE_ORI + _QUAT4.pack(_QX, 0.0, _QY, 0.0, _QZ, math.sin(heading / 2),
-                                          _QW, math.cos(heading / 2)),
-            )  # fmt: skip
+            # the boat's position and yaw quaternion, packed once for the pose and the tf
+            position = _VEC3.pack(_VX, x, _VY, y, _VZ, 0.0)
+            rotation = _QUAT4.pack(_QX, 0.0, _QY, 0.0, _QZ, math.sin(heading / 2),
+                                   _QW, math.cos(heading / 2))  # fmt: skip
+            stamp_field = len_field(_IN_FRAME_STAMP, stamp)
+            pose = stamp_field + _WORLD_ID + len_field(
+                _IN_FRAME_POSE, _POSE_POS + position + _POSE_ORI + rotation
+            )
             out.append((BOAT_TOPIC, pose))
-            tf = len_field(_TF_STAMP, _stamp_bytes(t_ns)) + _TF_FRAMES + _TF_TRANSLATION + (
-                _VEC3.pack(_VX, x, _VY, y, _VZ, 0.0)
-            ) + _TF_ROTATION + _QUAT4.pack(
-                _QX, 0.0, _QY, 0.0, _QZ, math.sin(heading / 2), _QW, math.cos(heading / 2)
-            )  # fmt: skip
+            tf_stamp = stamp_field if _TF_STAMP == _IN_FRAME_STAMP else len_field(_TF_STAMP, stamp)
+            tf = tf_stamp + _TF_FRAMES + _TF_TRANSLATION + position + _TF_ROTATION + rotation
             out.append((TF_TOPIC, tf))
         if mv:
-            stamp = len_field(_ENTITY_STAMP, _stamp_bytes(t_ns))
+            stamp = len_field(_ENTITY_STAMP, stamp)
             ids = self._entity_ids
             scene = b"".join(
                 len_field(_SCENE_ENTITIES, stamp + (ids.get(name) or ids.setdefault(
