@@ -334,12 +334,18 @@ class RunState:
             stopped_early = False
             step = max(1, (self.end_ns - self.base) // 100)
             next_progress = self.base + step
-            while self.heap and self.heap[0][0] < self.end_ns:
+            # The loop below runs once per event (about 200 per simulated second for the
+            # boat), so its hot names are locals and the world's physics step, the most
+            # frequent event, is tested first; the order of events is the heap's alone.
+            heap, heappop, heappush = self.heap, heapq.heappop, heapq.heappush
+            end_ns, period = self.end_ns, self.physics_period_ns
+            sinks = self.sinks
+            while heap and heap[0][0] < end_ns:
                 if stop is not None and stop.signum is not None:
                     summary.interrupted = True
                     stopped_early = True
                     break
-                t, cls, key, _, payload = heapq.heappop(self.heap)
+                t, cls, key, _, payload = heappop(heap)
                 if self.wall:
                     delay = t - time.time_ns()
                     if delay > 0:
@@ -348,7 +354,21 @@ class RunState:
                 if progress is not None and t >= next_progress:
                     progress(t - self.base)
                     next_progress = t + step
-                if cls == _ARRIVAL:
+                if cls == _WORLD:
+                    assert world is not None
+                    world.step(t, period)
+                    # no sink, no snapshot: nothing would receive it (and a world must not
+                    # depend on being asked for one)
+                    snap = snapshot(t) if snapshot is not None and sinks else None
+                    if snap is not None:
+                        for s in sinks:
+                            s.world(t, snap)
+                    if done is not None and done():
+                        stopped_early = True
+                        break
+                    self.counter += 1
+                    heappush(heap, (t + period, _WORLD, 0, self.counter, 0))
+                elif cls == _ARRIVAL:
                     self.arrive(t, payload)
                 elif cls == _EFFECTOR:
                     e = self.effectors[key]
@@ -370,19 +390,6 @@ class RunState:
                     self.push(
                         self.activation(self.sensors[key], payload + 1), cls, key, payload + 1
                     )
-                elif cls == _WORLD:
-                    assert world is not None
-                    world.step(t, self.physics_period_ns)
-                    # no sink, no snapshot: nothing would receive it (and a world must not
-                    # depend on being asked for one)
-                    snap = snapshot(t) if snapshot is not None and self.sinks else None
-                    if snap is not None:
-                        for s in self.sinks:
-                            s.world(t, snap)
-                    if done is not None and done():
-                        stopped_early = True
-                        break
-                    self.push(t + self.physics_period_ns, _WORLD, 0, 0)
                 else:  # _CONTROL
                     on, name = payload
                     self.set_enabled(name, on)

@@ -123,25 +123,34 @@ def _plain_value(ftype: type, v: object) -> bool:
     return True
 
 
+#: a declared type: (repeated, the plain Python type of its values)
+_KINDS: dict[str, tuple[bool, type]] = {
+    **{k: (False, t) for k, t in _PLAIN.items()},
+    **{f"repeated {k}": (True, t) for k, t in _PLAIN.items()},
+}
+_JUST_FLOAT = {float}
+
+
 def _plain_ok(fields: Mapping[str, str], data: dict[Any, Any]) -> bool:
+    kinds = _KINDS
     for key, value in data.items():
         ftype = fields.get(key) if type(key) is str else None
-        if ftype is None:
+        kind = kinds.get(ftype) if type(ftype) is str else None
+        if kind is None:
             return False
-        if ftype.startswith("repeated "):
-            want = _PLAIN.get(ftype[9:])
-            if want is None or type(value) is not list:
+        repeated, want = kind
+        if repeated:
+            if type(value) is not list:
                 return False
             if want is float:
-                for x in value:
-                    if type(x) is not float and not _plain_value(float, x):
-                        return False
+                # the element types, gathered in C: a list of floats passes at once
+                if (value and set(map(type, value)) != _JUST_FLOAT
+                        and not all(_plain_value(float, x) for x in value)):  # fmt: skip
+                    return False
             elif not all(_plain_value(want, x) for x in value):
                 return False
-        else:
-            want = _PLAIN.get(ftype)
-            if want is None or not _plain_value(want, value):
-                return False
+        elif not _plain_value(want, value):
+            return False
     return True
 
 

@@ -12,7 +12,8 @@ recording (issue 17: >= 1000x real time without recording, recording <= 20%).
 
 ``--baseline DIR`` (a checkout of another commit, e.g. ``git archive main | tar -x -C DIR``)
 runs this script there and here alternately, ``--rounds`` times each, in fresh processes, and
-prints each side's medians and the ratio: the before/after in one run.
+prints each side's medians and the ratio: the before/after in one run. ``--memory`` prints
+the recorder's peak memory for runs of 1, 16 and 64 simulated minutes instead.
 """
 
 from __future__ import annotations
@@ -67,6 +68,32 @@ def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
     }
 
 
+def recording_memory(lengths_s: tuple[int, ...] = (60, 960, 3840)) -> None:
+    """The recorder's peak memory (tracemalloc, above the run without it) for runs of the
+    synthetic agent of several lengths (the boat's run ends when it docks): flat is the
+    target (issue 17)."""
+    import tracemalloc
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+    import synthetic_agent as synthetic
+
+    from bbs_replay import seconds
+    from recorders.recorder import McapRecorder
+
+    with tempfile.TemporaryDirectory() as d:
+        for secs in lengths_s:
+            peaks = []
+            for sinks in ([], [McapRecorder(Path(d) / "m.mcap")]):
+                tracemalloc.start()
+                s = synthetic.agent(1).run(seconds(secs), seed=1, sinks=sinks)
+                peaks.append(tracemalloc.get_traced_memory()[1])
+                tracemalloc.stop()
+            n = s.readings + s.votes + s.outputs
+            extra = (peaks[1] - peaks[0]) / 1e6
+            print(f"recording {secs:5d} s of the synthetic agent ({n:,} records): peak "
+                  f"{extra:.2f} MB above the run without a recorder")  # fmt: skip
+
+
 def show(r: dict[str, Any], prefix: str = "") -> None:
     for label, wall in r["wall"].items():
         print(
@@ -84,8 +111,12 @@ def main() -> None:
     ap.add_argument("--policy", default="weighted")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--baseline", type=Path, default=None, help="another checkout to compare")
+    ap.add_argument("--memory", action="store_true", help="the recorder's memory by run length")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.memory:
+        recording_memory()
+        return
     if args.json:
         print(json.dumps(measure(args.scenario, args.seeds, args.policy)))
         return

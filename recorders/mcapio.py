@@ -8,7 +8,9 @@ schema, channel, chunk, message index, metadata, summary, footer) is written wit
 message indexes, then a summary with schemas, channels, statistics, chunk indexes, metadata
 indexes and summary offsets.
 
-Memory is bounded by ``chunk_size`` plus one chunk index per closed chunk. A chunk is closed
+Memory is bounded by ``chunk_size``, flat in the recording's length: the chunk indexes the
+summary needs wait in a spooled temporary file (64 KB in memory, the rest on disk) and the
+summary is streamed out at the end. A chunk is closed
 when it exceeds ``chunk_size`` or when ``flush_interval_s`` has passed, and the stream is
 flushed after each chunk, so a writer that dies loses at most about that much. With
 ``flush_clock="wall"`` the interval is wall time since the last close (checked every 16
@@ -19,6 +21,7 @@ same messages always give the same chunks, and the same bytes, whatever the mach
 from __future__ import annotations
 
 import struct
+import tempfile
 import time
 import zlib
 from collections import defaultdict
@@ -49,6 +52,7 @@ RECORD_HEADER_SIZE = RECORD_HEADER.size  # 9
 MESSAGE_HEADER_FORMAT = "BQHIQQ"
 MESSAGE_HEADER = struct.Struct("<" + MESSAGE_HEADER_FORMAT)
 MESSAGE_HEADER_SIZE = MESSAGE_HEADER.size  # 31
+_pack_header = MESSAGE_HEADER.pack
 
 
 def _at(fmt: str, k: int) -> int:
@@ -119,7 +123,12 @@ class ChunkedWriter:
         self._chunk_end = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
+        # The chunk indexes, one per closed chunk, go into the summary at the end. Kept as
+        # their serialized records in a spooled temporary file (in memory up to 64 KB, then on
+        # disk), so that a long recording's memory stays flat: as ``ChunkIndex`` objects they
+        # cost about 1.3 KB each, 4.7 MB an hour at one chunk a second.
+        self._chunk_index_store: Any = None
+        self._chunk_count = 0
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = defaultdict(int)
         self.message_count = 0
@@ -189,21 +198,32 @@ class ChunkedWriter:
     def add_record(self, channel_id: int, log_time: int, record: bytes) -> None:
         """Append a complete, packed Message record (``MESSAGE_HEADER`` + data)."""
         buf = self._buf
-        idx = self._index[channel_id]
-        idx.append(log_time)
-        idx.append(len(buf))
+        self._index[channel_id].extend((log_time, len(buf)))
         buf += record
+        self._added(log_time, len(buf))
+
+    def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
+        buf = self._buf
+        self._index[channel_id].extend((log_time, len(buf)))
+        buf += _pack_header(
+            Opcode.MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, publish_time
+        )
+        buf += data  # appended, not concatenated to the header first: one copy less
+        self._added(log_time, len(buf))
+
+    def _added(self, log_time: int, size: int) -> None:
+        """The open chunk's bookkeeping after one message, and whether to close it."""
         n = self._n_in_chunk = self._n_in_chunk + 1
-        if log_time > self._chunk_end:
-            self._chunk_end = log_time
         if n == 1:
             self._chunk_start = self._chunk_end = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
         elif log_time < self._chunk_start:
             self._chunk_start = log_time
         # the wall clock is read every 16 messages only (it costs as much as the rest), and
         # whenever the log's own clock has moved on by the flush interval, so that a slow
         # real-time robot (a few messages a second) is flushed about every second too
-        if len(buf) >= self.chunk_size:
+        if size >= self.chunk_size:
             self.close_chunk()
         elif self._by_log_time:
             if log_time - self._chunk_start >= self._interval_ns:
@@ -212,12 +232,6 @@ class ChunkedWriter:
             self._next_check = log_time + self._interval_ns
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
                 self.close_chunk()
-
-    def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
-        header = MESSAGE_HEADER.pack(
-            Opcode.MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, publish_time
-        )
-        self.add_record(channel_id, log_time, header + data)
 
     def close_chunk(self) -> None:
         """Close the open chunk (if it holds a message), write it with its message indexes,
@@ -251,19 +265,22 @@ class ChunkedWriter:
             parts.append(rec)
             self._counts[channel_id] += n
         self._write(b"".join(parts))
-        self._chunk_indexes.append(
-            ChunkIndex(
-                message_start_time=self._chunk_start,
-                message_end_time=self._chunk_end,
-                chunk_start_offset=chunk_offset,
-                chunk_length=chunk_length,
-                message_index_offsets=offsets,
-                message_index_length=pos - index_start,
-                compression=chunk.compression,
-                compressed_size=len(compressed),
-                uncompressed_size=len(data),
-            )
+        index = ChunkIndex(
+            message_start_time=self._chunk_start,
+            message_end_time=self._chunk_end,
+            chunk_start_offset=chunk_offset,
+            chunk_length=chunk_length,
+            message_index_offsets=offsets,
+            message_index_length=pos - index_start,
+            compression=chunk.compression,
+            compressed_size=len(compressed),
+            uncompressed_size=len(data),
         )
+        index.write(self._rb)
+        if self._chunk_index_store is None:
+            self._chunk_index_store = tempfile.SpooledTemporaryFile(max_size=1 << 16)  # noqa: SIM115 - closed in finish()
+        self._chunk_index_store.write(_end(self._rb))
+        self._chunk_count += 1
         self.message_count += self._n_in_chunk
         if self._t_min is None or self._chunk_start < self._t_min:
             self._t_min = self._chunk_start
@@ -282,21 +299,34 @@ class ChunkedWriter:
         # written in the summary only.
         self._buf = bytearray()
         self._emit(DataEnd(data_section_crc=self._crc))  # all bytes before the DataEnd record
+        # The summary is written group by group as it is built, its CRC kept running, so
+        # that finishing a long recording does not hold all its chunk indexes at once.
         summary_start = self._pos
         rb = RecordBuilder()
         offsets: list[SummaryOffset] = []
+        crc = 0
 
-        def group(opcode: int, records: list[Any]) -> None:
+        def put(data: bytes) -> None:
+            nonlocal crc
+            crc = zlib.crc32(data, crc)
+            self._write(data)
+
+        def group(opcode: int, records: list[Any] | Any) -> None:
             if not records:
                 return
-            start = rb.count
-            for r in records:
-                r.write(rb)
+            start = self._pos
+            if isinstance(records, list):
+                for r in records:
+                    r.write(rb)
+                put(_end(rb))
+            else:  # the chunk indexes' store: their records, as written
+                records.seek(0)
+                while block := records.read(1 << 16):
+                    put(block)
+                records.close()
             offsets.append(
                 SummaryOffset(
-                    group_opcode=opcode,
-                    group_start=summary_start + start,
-                    group_length=rb.count - start,
+                    group_opcode=opcode, group_start=start, group_length=self._pos - start
                 )
             )
 
@@ -308,25 +338,23 @@ class ChunkedWriter:
             channel_count=len(self._channels),
             attachment_count=0,
             metadata_count=len(self._metadata_indexes),
-            chunk_count=len(self._chunk_indexes),
+            chunk_count=self._chunk_count,
             message_start_time=self._t_min or 0,
             message_end_time=self._t_max,
             channel_message_counts=dict(self._counts),
         )
         group(Opcode.STATISTICS, [stats])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.CHUNK_INDEX, self._chunk_index_store)
         group(Opcode.METADATA_INDEX, self._metadata_indexes)
-        summary_offset_start = summary_start + rb.count
+        summary_offset_start = self._pos
         for o in offsets:
             o.write(rb)
-        summary = _end(rb)
-        crc = zlib.crc32(summary)
+        put(_end(rb))
         crc = zlib.crc32(
             RECORD_HEADER.pack(Opcode.FOOTER, FOOTER_BODY.size)
             + struct.pack("<QQ", summary_start, summary_offset_start),
             crc,
         )
-        self._write(summary)
         self._emit(
             Footer(
                 summary_start=summary_start,

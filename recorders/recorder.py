@@ -84,87 +84,126 @@ _U64 = (1 << 64) - 1
 _ZERO_D = struct.pack("<d", 0.0)
 
 
-def _reading_encoder(fields: Mapping[str, str]) -> Any:
+_BAD = object()  # a value the fast encoder leaves to upb
+_I64_LO, _I64_HI = -(1 << 63), 1 << 63
+_FLOAT_ONLY = {float}
+
+
+def _field_encoder(key: bytes, ftype: str) -> Any:
+    """``value -> bytes`` (``b""`` for proto3's omitted default) or ``_BAD``, for one field."""
     from bbs_replay.layout import varint
 
-    plan: list[tuple[str, bytes, str]] = []
+    pack_d = struct.Struct("<d").pack
+    if ftype == "double":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not float:
+                return _BAD
+            b = pack_d(v)
+            return b"" if b == _ZERO_D else key + b
+
+    elif ftype == "repeated double":
+        heads: dict[int, tuple[bytes, Any]] = {}  # n -> (key and length, the n doubles' pack)
+
+        def enc(v: Any) -> Any:
+            if type(v) is not list:
+                return _BAD
+            if not v:
+                return b""
+            if set(map(type, v)) != _FLOAT_ONLY:
+                return _BAD
+            n = len(v)
+            h = heads.get(n)
+            if h is None:
+                h = heads[n] = (key + varint(8 * n), struct.Struct(f"<{n}d").pack)
+            return h[0] + h[1](*v)
+
+    elif ftype == "int64":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not int or not _I64_LO <= v < _I64_HI:
+                return _BAD
+            return key + varint(v & _U64) if v else b""
+
+    elif ftype == "bool":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not bool:
+                return _BAD
+            return key + b"\x01" if v else b""
+
+    elif ftype == "string":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not str:
+                return _BAD
+            try:
+                e = v.encode()
+            except UnicodeEncodeError:
+                return _BAD
+            return key + varint(len(e)) + e if e else b""
+
+    elif ftype == "repeated string":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not list:
+                return _BAD
+            parts = []
+            for x in v:
+                if type(x) is not str:
+                    return _BAD
+                try:
+                    e = x.encode()
+                except UnicodeEncodeError:
+                    return _BAD
+                parts.append(key + varint(len(e)) + e)
+            return b"".join(parts)
+
+    elif ftype == "repeated int64":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not list:
+                return _BAD
+            parts = []
+            for x in v:
+                if type(x) is not int or not _I64_LO <= x < _I64_HI:
+                    return _BAD
+                parts.append(varint(x & _U64))
+            body = b"".join(parts)
+            return key + varint(len(body)) + body if body else b""
+
+    else:
+
+        def enc(v: Any) -> Any:
+            return _BAD
+
+    return enc
+
+
+def _reading_encoder(fields: Mapping[str, str]) -> Any:
+    """A sensor reading's encoder (see above): ``data -> bytes``, or ``None`` for upb."""
+    from bbs_replay.layout import varint
+
+    plan: list[tuple[str, Any]] = []
     for i, (name, ftype) in enumerate(fields.items()):
-        number = i + 1
         wire = 2 if ftype.startswith("repeated ") or ftype == "string" else (
             1 if ftype == "double" else 0)  # fmt: skip
-        plan.append((name, varint(number << 3 | wire), ftype))
+        plan.append((name, _field_encoder(varint((i + 1) << 3 | wire), ftype)))
     known = frozenset(fields)
-    pack_d = struct.Struct("<d").pack
+    bad = _BAD
 
     def encode(data: Any) -> bytes | None:
         if type(data) is not dict or not known.issuperset(data):
             return None
         out = []
-        for name, key, ftype in plan:
-            v = data.get(name)
-            if v is None:
-                if name in data:
-                    return None
-                continue
-            t = type(v)
-            if ftype == "double":
-                if t is not float:
-                    return None
-                b = pack_d(v)
-                if b != _ZERO_D:
-                    out.append(key + b)
-            elif ftype == "repeated double":
-                if t is not list:
-                    return None
-                if v:
-                    for x in v:
-                        if type(x) is not float:
-                            return None
-                    n = len(v)
-                    out.append(key + varint(8 * n) + struct.pack(f"<{n}d", *v))
-            elif ftype == "int64":
-                if t is not int or not -(1 << 63) <= v < 1 << 63:
-                    return None
-                if v:
-                    out.append(key + varint(v & _U64))
-            elif ftype == "bool":
-                if t is not bool:
-                    return None
-                if v:
-                    out.append(key + b"\x01")
-            elif ftype == "string":
-                if t is not str:
-                    return None
-                if v:
-                    try:
-                        e = v.encode()
-                    except UnicodeEncodeError:
-                        return None
-                    out.append(key + varint(len(e)) + e)
-            elif ftype == "repeated string":
-                if t is not list:
-                    return None
-                for x in v:
-                    if type(x) is not str:
-                        return None
-                    try:
-                        e = x.encode()
-                    except UnicodeEncodeError:
-                        return None
-                    out.append(key + varint(len(e)) + e)
-            elif ftype == "repeated int64":
-                if t is not list:
-                    return None
-                if v:
-                    parts = []
-                    for x in v:
-                        if type(x) is not int or not -(1 << 63) <= x < 1 << 63:
-                            return None
-                        parts.append(varint(x & _U64))
-                    body = b"".join(parts)
-                    out.append(key + varint(len(body)) + body)
-            else:
+        for name, enc in plan:
+            v = data.get(name, bad)
+            if v is bad:
+                continue  # absent: the default
+            b = enc(v)
+            if b is bad:
                 return None
+            out.append(b)
         return b"".join(out)
 
     return encode

@@ -150,10 +150,17 @@ class Sonar(_SimSensor):
         # per obstacle, what every beam uses: its offset, its squared distance and radius
         # (hoisted out of the beam loop; each is the same float the loop computed)
         bx, by, heading = b.x, b.y, b.heading
+        # An obstacle whose nearest point is beyond the fan's range by a metre cannot shorten
+        # a beam (a hit would be at least that far, and a metre is far above rounding), so it
+        # is left out of the beam loop: the same ranges, for fewer iterations.
+        far = (max_r + 1.0) ** 2
         obstacles = []
         for m in w.movers:
             ox, oy, rad = m.x - bx, m.y - by, m.radius
-            obstacles.append((ox, oy, rad, ox * ox + oy * oy, rad * rad))
+            d2 = ox * ox + oy * oy
+            if d2 > far and math.sqrt(d2) - rad > max_r + 1.0:
+                continue
+            obstacles.append((ox, oy, rad, d2, rad * rad))
         cos, sin, sqrt = math.cos, math.sin, math.sqrt
         ranges: list[float] = []
         for a in self.angles:

@@ -128,6 +128,8 @@ class CanalWorld:
         self._rngs = {}
         self.boat.reset()
         self.movers = [Mover.of(o) for o in self.config.world.obstacles]
+        # whether a physics step has obstacles to move (a mover's ``moving`` never changes)
+        self._any_moving = any(m.moving for m in self.movers)
         self.t_ns: int | None = None
         self.t0_ns = 0  # the first step's time: run start (epoch ns under a wall clock)
         self._dt_ns = 0
@@ -168,12 +170,14 @@ class CanalWorld:
         boat = self.boat
         boat.integrate(dt, self._a_speed, self._a_turn)
         cx, cy = self.current
-        dx = (boat.speed * math.cos(boat.heading) + cx) * dt
-        dy = (boat.speed * math.sin(boat.heading) + cy) * dt
+        speed, heading = boat.speed, boat.heading
+        dx = (speed * math.cos(heading) + cx) * dt
+        dy = (speed * math.sin(heading) + cy) * dt
         boat.x += dx
         boat.y += dy
         self.path_length += math.hypot(dx, dy)
-        self._move_obstacles(dt)
+        if self._any_moving:
+            self._move_obstacles(dt)
         self._update_clearance()
         self._update_buoys()
         self._update_dock(t_ns)
@@ -284,6 +288,11 @@ class CanalWorld:
         for m in self.movers:
             bx, by = b.x, b.y
             dx, dy = bx - m.x, by - m.y
+            # a mover farther along the canal than the clearance so far by a metre (far
+            # above rounding) is neither the nearest thing nor touching: skip its hypot
+            reach = r + m.radius + 1.0
+            if (dx > reach or -dx > reach) and (dx > clear + reach or -dx > clear + reach):
+                continue
             d = hypot(dx, dy)
             c = d - r - m.radius
             if c < clear:
@@ -316,10 +325,15 @@ class CanalWorld:
         """Buoy ``j >= next`` reached within ``pass_distance_m``: passed; any skipped ones
         before it are missed for good (the course is the list order)."""
         b = self.boat
+        bx, by = b.x, b.y
         d2 = self.pass_distance * self.pass_distance
-        for j in range(self.next_buoy, len(self.buoys)):
-            x, y, _, _ = self.buoys[j]
-            if (b.x - x) ** 2 + (b.y - y) ** 2 <= d2:
+        reach = self.pass_distance + 1.0  # a buoy farther along x than this is not reached
+        buoys = self.buoys
+        for j in range(self.next_buoy, len(buoys)):
+            x, y, _, _ = buoys[j]
+            if bx - x > reach or x - bx > reach:
+                continue
+            if (bx - x) ** 2 + (by - y) ** 2 <= d2:
                 self.buoys_skipped += j - self.next_buoy
                 self.buoys_passed += 1
                 self.passes.append((self.t_ns or 0, j))

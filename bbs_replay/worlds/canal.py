@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import struct
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
@@ -151,6 +152,33 @@ def _cylinder(x: float, y: float, r: float) -> bytes:
     return pose + size + _UNIT_SCALES + _MOVER_COLOR
 
 
+# The moving obstacles' cylinders at every snapshot: every part has a fixed size, so the
+# whole primitive, wrapped in its entity field, is one struct (constant bytes as "s" fields),
+# the same bytes as ``_cylinder``'s (checked below, at import).
+_CYL_POSE_HEAD = len_field(_CYL_POSE, _POSE_POS + _VEC3.pack(_VX, 0.0, _VY, 0.0, _VZ, 0.5)
+                           + _UPRIGHT)[: -len(_POSE_POS) - _VEC3.size - len(_UPRIGHT)]  # fmt: skip
+_CYL_SIZE_HEAD = bytes([_CYL_SIZE, _VEC3.size])
+_CYL_TAIL = _UNIT_SCALES + _MOVER_COLOR
+_CYL_LEN = len(_cylinder(0.0, 0.0, 1.0))
+_CYL_FIELD = len_field(_ENTITY_CYLINDERS, b"\0" * _CYL_LEN)[:-_CYL_LEN]
+_CYL_STRUCT = struct.Struct(
+    f"<{len(_CYL_FIELD) + len(_CYL_POSE_HEAD) + len(_POSE_POS)}s{_VEC.fmt}"
+    f"{len(_UPRIGHT) + len(_CYL_SIZE_HEAD)}s{_VEC.fmt}{len(_CYL_TAIL)}s"
+)
+_CYL_A = _CYL_FIELD + _CYL_POSE_HEAD + _POSE_POS
+_CYL_B = _UPRIGHT + _CYL_SIZE_HEAD
+
+
+def _cylinder_field(x: float, y: float, r: float) -> bytes:
+    """``len_field(_ENTITY_CYLINDERS, _cylinder(x, y, r))`` in one pack."""
+    return _CYL_STRUCT.pack(_CYL_A, _VX, x, _VY, y, _VZ, 0.5, _CYL_B,
+                            _VX, 2 * r, _VY, 2 * r, _VZ, 1.0, _CYL_TAIL)  # fmt: skip
+
+
+for _probe in ((1.5, -2.25, 0.75), (0.0, -0.0, 3.0), (1e300, 5e-324, 2.0)):
+    assert _cylinder_field(*_probe) == len_field(_ENTITY_CYLINDERS, _cylinder(*_probe))
+
+
 class CanalEncoder:
     """Encodes one recording's canal snapshots (keeps the scene entity ids it has built)."""
 
@@ -211,7 +239,7 @@ class CanalEncoder:
             scene = b"".join(
                 len_field(_SCENE_ENTITIES, stamp + (ids.get(name) or ids.setdefault(
                     name, _WORLD_ID + string_field(_ENTITY_ID, f"obstacle/{name}")))
-                    + len_field(_ENTITY_CYLINDERS, _cylinder(mx, my, mr)))
+                    + _cylinder_field(mx, my, mr))
                 for name, mx, my, mr in mv
             )  # fmt: skip
             out.append((SCENE_TOPIC, scene))
