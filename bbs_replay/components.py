@@ -71,6 +71,8 @@ def check_reading(fields: Mapping[str, str], data: object) -> str | None:
     ``None``: it must be a mapping of declared field names (missing ones are the type's
     default, as in protobuf) to values of the declared type that the log can hold (an
     int64 in range, a double, a bool, a UTF-8 string, or a list of them). Never raises."""
+    if type(data) is dict and _plain_ok(fields, data):
+        return None
     if not isinstance(data, Mapping):
         return f"must be a mapping of its fields, got {type(data).__name__}"
     try:
@@ -100,6 +102,56 @@ def check_reading(fields: Mapping[str, str], data: object) -> str | None:
 
 
 _OK = object()
+
+# Why a fast path: every reading of every sensor is checked (user code is never trusted), and
+# the general check (ABC ``isinstance`` per value, ``float()`` to probe each double) was the
+# largest single cost of a simulated run. ``_plain_ok`` accepts, with exact-type tests only,
+# the common case of a plain dict of plain values (``float``, ``int`` in int64 range, ``bool``,
+# ASCII ``str``, and lists of them); it returns False for anything else, which then goes
+# through the general check above, so it accepts exactly a subset of what that accepts.
+_PLAIN: dict[str, type] = {"double": float, "int64": int, "bool": bool, "string": str}
+
+
+def _plain_value(ftype: type, v: object) -> bool:
+    t = type(v)
+    if t is not ftype:
+        return ftype is float and t is int and -_I64 <= v < _I64  # type: ignore[operator]
+    if t is int:
+        return -_I64 <= v < _I64  # type: ignore[operator]
+    if t is str:
+        return v.isascii()  # type: ignore[attr-defined,no-any-return]
+    return True
+
+
+#: a declared type: (repeated, the plain Python type of its values)
+_KINDS: dict[str, tuple[bool, type]] = {
+    **{k: (False, t) for k, t in _PLAIN.items()},
+    **{f"repeated {k}": (True, t) for k, t in _PLAIN.items()},
+}
+_JUST_FLOAT = {float}
+
+
+def _plain_ok(fields: Mapping[str, str], data: dict[Any, Any]) -> bool:
+    kinds = _KINDS
+    for key, value in data.items():
+        ftype = fields.get(key) if type(key) is str else None
+        kind = kinds.get(ftype) if type(ftype) is str else None
+        if kind is None:
+            return False
+        repeated, want = kind
+        if repeated:
+            if type(value) is not list:
+                return False
+            if want is float:
+                # the element types, gathered in C: a list of floats passes at once
+                if (value and set(map(type, value)) != _JUST_FLOAT
+                        and not all(_plain_value(float, x) for x in value)):  # fmt: skip
+                    return False
+            elif not all(_plain_value(want, x) for x in value):
+                return False
+        elif not _plain_value(want, value):
+            return False
+    return True
 
 
 def _show(x: object) -> str:

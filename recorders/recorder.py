@@ -71,6 +71,144 @@ def _output_struct(winner: bytes, eff: bytes) -> struct.Struct:
     )
 
 
+# Why a hand-written reading encoder: a sensor reading through upb (build the message object
+# from the dict, then serialize) cost about 6 µs, the recorder's largest cost per record in a
+# simulated run. ``_reading_encoder`` derives, from a sensor's declared fields (field ``i`` is
+# number ``i + 1``, as ``schemas.sensor_file`` declares it), an encoder that writes the same
+# bytes upb writes (fields in number order, proto3 defaults omitted bit for bit, so ``-0.0``
+# is written and ``0.0`` is not; repeated scalars packed, repeated strings not), for readings
+# of plain values only (exact ``float``, ``int``, ``bool``, ``str`` and lists of them, as the
+# runtime's check lets through). Anything else returns ``None`` and goes through upb, which
+# also raises the errors. ``tests/test_log_bytes.py`` checks the two against each other.
+_U64 = (1 << 64) - 1
+_ZERO_D = struct.pack("<d", 0.0)
+
+
+_BAD = object()  # a value the fast encoder leaves to upb
+_I64_LO, _I64_HI = -(1 << 63), 1 << 63
+_FLOAT_ONLY = {float}
+
+
+def _field_encoder(key: bytes, ftype: str) -> Any:
+    """``value -> bytes`` (``b""`` for proto3's omitted default) or ``_BAD``, for one field."""
+    from bbs_replay.layout import varint
+
+    pack_d = struct.Struct("<d").pack
+    if ftype == "double":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not float:
+                return _BAD
+            b = pack_d(v)
+            return b"" if b == _ZERO_D else key + b
+
+    elif ftype == "repeated double":
+        heads: dict[int, tuple[bytes, Any]] = {}  # n -> (key and length, the n doubles' pack)
+
+        def enc(v: Any) -> Any:
+            if type(v) is not list:
+                return _BAD
+            if not v:
+                return b""
+            if set(map(type, v)) != _FLOAT_ONLY:
+                return _BAD
+            n = len(v)
+            h = heads.get(n)
+            if h is None:
+                h = heads[n] = (key + varint(8 * n), struct.Struct(f"<{n}d").pack)
+            return h[0] + h[1](*v)
+
+    elif ftype == "int64":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not int or not _I64_LO <= v < _I64_HI:
+                return _BAD
+            return key + varint(v & _U64) if v else b""
+
+    elif ftype == "bool":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not bool:
+                return _BAD
+            return key + b"\x01" if v else b""
+
+    elif ftype == "string":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not str:
+                return _BAD
+            try:
+                e = v.encode()
+            except UnicodeEncodeError:
+                return _BAD
+            return key + varint(len(e)) + e if e else b""
+
+    elif ftype == "repeated string":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not list:
+                return _BAD
+            parts = []
+            for x in v:
+                if type(x) is not str:
+                    return _BAD
+                try:
+                    e = x.encode()
+                except UnicodeEncodeError:
+                    return _BAD
+                parts.append(key + varint(len(e)) + e)
+            return b"".join(parts)
+
+    elif ftype == "repeated int64":
+
+        def enc(v: Any) -> Any:
+            if type(v) is not list:
+                return _BAD
+            parts = []
+            for x in v:
+                if type(x) is not int or not _I64_LO <= x < _I64_HI:
+                    return _BAD
+                parts.append(varint(x & _U64))
+            body = b"".join(parts)
+            return key + varint(len(body)) + body if body else b""
+
+    else:
+
+        def enc(v: Any) -> Any:
+            return _BAD
+
+    return enc
+
+
+def _reading_encoder(fields: Mapping[str, str]) -> Any:
+    """A sensor reading's encoder (see above): ``data -> bytes``, or ``None`` for upb."""
+    from bbs_replay.layout import varint
+
+    plan: list[tuple[str, Any]] = []
+    for i, (name, ftype) in enumerate(fields.items()):
+        wire = 2 if ftype.startswith("repeated ") or ftype == "string" else (
+            1 if ftype == "double" else 0)  # fmt: skip
+        plan.append((name, _field_encoder(varint((i + 1) << 3 | wire), ftype)))
+    known = frozenset(fields)
+    bad = _BAD
+
+    def encode(data: Any) -> bytes | None:
+        if type(data) is not dict or not known.issuperset(data):
+            return None
+        out = []
+        for name, enc in plan:
+            v = data.get(name, bad)
+            if v is bad:
+                continue  # absent: the default
+            b = enc(v)
+            if b is bad:
+                return None
+            out.append(b)
+        return b"".join(out)
+
+    return encode
+
+
 class _Guarded:
     """The recorder's stream: a write error (a full disk) becomes a :class:`WriteError`
     naming the file, and is remembered so that ``finish`` only closes what it can."""
@@ -276,20 +414,25 @@ class McapRecorder(BaseSink):
         w, schemas = self._w, self._schemas
         if w is None or schemas is None:
             return
-        cls = self._sensor_cls.get(reading.sensor)
-        if cls is None:
+        ch = self._sensor_cls.get(reading.sensor)
+        if ch is None:
             full = schemas.sensor_types.get(reading.sensor)
             if full is None:
                 raise ConfigError(f"sensor {reading.sensor!r} is not in the run's agent")
-            cls = self._sensor_cls[reading.sensor] = schemas.message_class(full)
-            self._channel(f"/bbs/sensors/{reading.sensor}", full)
-        try:  # upb builds and serializes faster than any pure-Python encoder
-            data = cls(**reading.data).SerializeToString()
-        except (TypeError, ValueError) as err:
-            raise ConfigError(
-                f"sensor {reading.sensor!r}: reading does not fit its declared fields: {err}"
-            ) from err
-        cid = self._topic_ch[f"/bbs/sensors/{reading.sensor}"]
+            cid = self._channel(f"/bbs/sensors/{reading.sensor}", full)
+            ch = self._sensor_cls[reading.sensor] = (
+                cid, schemas.message_class(full),
+                _reading_encoder(schemas.sensor_fields[reading.sensor]),
+            )  # fmt: skip
+        cid, cls, fast = ch
+        data = fast(reading.data)
+        if data is None:  # not plain values: upb converts, or names what does not fit
+            try:
+                data = cls(**reading.data).SerializeToString()
+            except (TypeError, ValueError) as err:
+                raise ConfigError(
+                    f"sensor {reading.sensor!r}: reading does not fit its declared fields: {err}"
+                ) from err
         w.add_message(cid, reading.t_ns, reading.t_ns, data)
         self.counts["readings"] += 1
         self.last_t_ns = reading.t_ns
