@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from bbs_replay import __version__
-from bbs_replay.runlog import RunLog
+from bbs_replay.runlog import RunLog, nulls_for_non_finite
 from bbs_replay.worlds.canal import EFFECTOR_UNITS
 
 from . import series
@@ -123,19 +123,8 @@ def _e(s: Any) -> str:
     return html.escape(str(s), quote=True)
 
 
-def _clean(obj: Any) -> Any:
-    """JSON has no NaN/inf: they are written as null (as ``bbs report --format json``)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def _json_script(element_id: str, obj: Any) -> str:
-    text = json.dumps(_clean(obj), separators=(",", ":")).replace("</", "<\\/")
+    text = json.dumps(nulls_for_non_finite(obj), separators=(",", ":")).replace("</", "<\\/")
     return f'<script type="application/json" id="{element_id}">{text}</script>'
 
 
@@ -143,7 +132,7 @@ def _td(cell: Cell, numeric: bool) -> str:
     text, key, value = cell
     attrs = ' class="num"' if numeric else ""
     if key is not None:
-        attrs += f' data-key="{_e(key)}" data-v="{_e(json.dumps(_clean(value)))}"'
+        attrs += f' data-key="{_e(key)}" data-v="{_e(json.dumps(nulls_for_non_finite(value)))}"'
     return f"<td{attrs}>{text}</td>"
 
 

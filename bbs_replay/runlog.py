@@ -59,6 +59,19 @@ _METADATA_KEYS = (
 )  # fmt: skip
 
 
+def nulls_for_non_finite(obj: Any) -> Any:
+    """``obj`` with every non-finite float as ``None`` (JSON has no NaN/inf): how the
+    command line's JSON and the HTML page's embedded JSON write them (the log's metadata
+    writes them as strings instead: :func:`strict_json`)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): nulls_for_non_finite(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [nulls_for_non_finite(v) for v in obj]
+    return obj
+
+
 def strict_json(obj: Any, default: Any = None) -> str:
     """JSON that any parser reads: the non-finite floats JSON lacks (an effector's default
     range is infinite) are written as the strings ``"inf"``, ``"-inf"``, ``"nan"``, which

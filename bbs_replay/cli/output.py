@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any, BinaryIO
 import click
 
 from ..errors import BBSError, WriteError
+from ..runlog import nulls_for_non_finite
 
 FORMATS_TABLE = ("text", "json", "csv", "parquet")
 
@@ -139,17 +139,6 @@ def emit_text(text: str, output: Path | None) -> None:
     write_text(output, text)
 
 
-def _clean(obj: Any) -> Any:
-    """JSON has no NaN/inf: write them as null."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    return obj
-
-
 def write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path``; a full disk or another write error is a
     :class:`WriteError` naming the file and the cause."""
@@ -178,7 +167,7 @@ def write_rrd_file(path: Path, write: Callable[[], Any]) -> Any:
 
 def json_text(obj: Any, indent: int | None = 2) -> str:
     """Strict JSON (NaN and infinities as null)."""
-    return json.dumps(_clean(obj), indent=indent, sort_keys=False)
+    return json.dumps(nulls_for_non_finite(obj), indent=indent, sort_keys=False)
 
 
 def dump_json(obj: Any, output: Path | None = None) -> None:
