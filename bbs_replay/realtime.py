@@ -85,7 +85,7 @@ class Lateness:
 class _Worker:
     """One component's thread: runs one job at a time and posts its result to the core."""
 
-    def __init__(self, comp: Component, results: queue.SimpleQueue[Any]) -> None:
+    def __init__(self, comp: Component, results: queue.Queue[Any]) -> None:
         self.comp = comp
         self.results = results
         self.inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
@@ -171,7 +171,13 @@ class RealTimeRunner:
         self.switch_interval_s = switch_interval_s
         self.progress = progress
         self.lateness = Lateness()
-        self._results: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        # a Queue, not a SimpleQueue, for the core's timed wait: in CPython 3.11 a signal
+        # handler that runs inside SimpleQueue.get(timeout=...) and ends past the deadline
+        # leaves the wait blocked for good (the remaining timeout turns negative, which means
+        # "forever"), so a SIGTERM while the core idled could hang a run (about one real-time
+        # `bbs record` in twenty on a busy machine). Queue.get waits on a lock whose timed
+        # acquire treats a deadline passed during a handler as a timeout.
+        self._results: queue.Queue[Any] = queue.Queue()
         self._ran = False
 
     # -- from any thread

@@ -7,6 +7,8 @@ machine), never speed: lateness figures are in benchmarks/bench_realtime.py.
 from __future__ import annotations
 
 import itertools
+import os
+import signal
 import threading
 import time
 from collections.abc import Mapping
@@ -153,6 +155,44 @@ def test_stop_from_another_thread_ends_the_run_as_interrupted() -> None:
     assert summary.interrupted and sink.summary is summary
     assert sink.events[-1].kind == "finished"
     assert len(sink.outputs) > 5
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGTERM") or os.name != "posix", reason="POSIX signals")
+def test_a_signal_whose_handler_outlasts_the_cores_wait_still_stops_the_run() -> None:
+    # The core idles in a timed wait on its results queue; a handler that runs there and
+    # ends after the wait's deadline once left the wait blocked for good (CPython's
+    # SimpleQueue), so the flag it set was never seen: SIGTERM hung `bbs record --realtime`.
+    flag = StopFlag()
+    agent = Agent().add(
+        Fixed("slow", hz(2), [Ballot("speed", 1.0, 1.0, millis(900))]),
+        Effector("speed", hz(2), lo=-1.5, hi=1.5, idle=Idle.fixed(0.0)),
+    )
+    runner = RealTimeRunner(agent, stop=flag)
+
+    def slow_handler(signum: int, frame: Any) -> None:
+        t = time.monotonic()
+        while time.monotonic() - t < 0.12:  # longer than any wait of the core (50 ms)
+            pass
+        flag.set(signum)
+
+    def rescue() -> None:  # wakes a wait that would never end, so the test fails, not hangs
+        if not done.wait(10):
+            runner._results.put((None, ("slow", True), None))
+            runner.stop()
+
+    done = threading.Event()
+    old = signal.signal(signal.SIGTERM, slow_handler)
+    try:
+        threading.Timer(0.6, os.kill, (os.getpid(), signal.SIGTERM)).start()
+        threading.Thread(target=rescue, daemon=True).start()
+        t0 = time.monotonic()
+        summary = runner.run(None)
+        elapsed = time.monotonic() - t0
+    finally:
+        done.set()
+        signal.signal(signal.SIGTERM, old)
+    assert summary.interrupted and flag.signum == signal.SIGTERM
+    assert elapsed < 5, f"the run went on {elapsed:.1f} s after the signal"
 
 
 def test_controls_enable_and_disable_behaviors_in_real_time() -> None:
