@@ -133,6 +133,20 @@ def test_bbs_run_with_a_duration_records_and_ends_by_itself(
     assert json.loads(invoke("info", "run.mcap", "--format", "json").output)["interrupted"] is False
 
 
+def test_bbs_replay_of_a_wall_clock_log_gives_times_from_the_logs_start(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    (tmp_path / "mybot.py").write_text(BOT)
+    monkeypatch.chdir(tmp_path)
+    assert invoke("run", "mybot:make_agent", "-o", "run.mcap", "--duration", "1").exit_code == 0
+    res = invoke("replay", "run.mcap", "--policy", "plain_mean", "--start", "0.2")
+    assert res.exit_code == 0, res.output
+    assert "window: [0.2 s, end) from the log's start" in res.output, res.output
+    row = next(line for line in res.output.splitlines() if line.startswith("speed"))
+    diverges = float(row.split()[7])  # effector policy ticks max mean rms changed diverges
+    assert 0.2 <= diverges <= 2.0, row  # not a Unix time
+
+
 @pytest.mark.parametrize(
     ("spec", "words"),
     [

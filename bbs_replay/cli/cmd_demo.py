@@ -97,7 +97,7 @@ def _rest(
         f"\n2. replay the logged votes under {len(policies)} policies (open-loop)", bold=True
     )
     rows, _ = run_replay(log, [get_policy(p) for p in policies], WhatIf(), None, "auto")
-    click.echo(replay_table(rows))
+    click.echo(replay_table(rows, int(log.start_ns)))
     exact = all(r["frac_changed"] == 0.0 for r in rows if r["policy"] == log.config.policy)
     click.echo(f"   the live policy replayed bit for bit: {'yes' if exact else 'NO'}")
 

@@ -169,7 +169,7 @@ def replay_cmd(
         }, output)  # fmt: skip
     elif fmt == "text":
         click.echo(render_text(str(log_path), log.config.policy, what_if, rows, window,
-                               ticks_label(tick_choice)), nl=False)  # fmt: skip
+                               ticks_label(tick_choice), int(log.start_ns)), nl=False)  # fmt: skip
     else:
         flat = []
         for r in rows:
@@ -194,14 +194,17 @@ def render_text(
     rows: list[dict[str, Any]],
     window: tuple[int | None, int | None] = (None, None),
     ticks: str = "logged",
+    t0: int = 0,
 ) -> str:
+    """The text report; times are seconds from ``t0``, the log's start (what ``--start`` and
+    ``--end`` take), so that a wall-clock log does not print Unix times."""
     lines = [f"replay of {path} (live policy: {live_policy})"]
     if window != (None, None):
         a, b = window
         lines.append(
-            f"window: [{'start' if a is None else f'{to_seconds(a):g} s'}, "
-            f"{'end' if b is None else f'{to_seconds(b):g} s'}) of the log's clock; the "
-            "whole log is re-fused, the window's ticks compared"
+            f"window: [{'start' if a is None else f'{to_seconds(a - t0):g} s'}, "
+            f"{'end' if b is None else f'{to_seconds(b - t0):g} s'}) from the log's start; "
+            "the whole log is re-fused, the window's ticks compared"
         )
     if not what_if.is_empty():
         lines.append("what-if: " + "; ".join(what_if.describe()))
@@ -210,7 +213,7 @@ def render_text(
                   "", unaligned_table(rows), ""]  # fmt: skip
         lines += textwrap.wrap("note: " + OPEN_LOOP_NOTE + ".", 100)
         return "\n".join(lines) + "\n"
-    lines += ["", replay_table(rows), ""]
+    lines += ["", replay_table(rows, t0), ""]
     lines += textwrap.wrap("note: " + OPEN_LOOP_NOTE + ".", 100)
     return "\n".join(lines) + "\n"
 
@@ -233,8 +236,9 @@ def unaligned_table(rows: list[dict[str, Any]]) -> str:
     return text_table(table, header)
 
 
-def replay_table(rows: list[dict[str, Any]]) -> str:
-    """The comparison rows as a text table (under 100 columns)."""
+def replay_table(rows: list[dict[str, Any]], t0: int = 0) -> str:
+    """The comparison rows as a text table (under 100 columns); the first divergence in
+    seconds from ``t0``, the log's start."""
     table = []
     for r in rows:
         first = r["first_divergence_ns"]
@@ -247,7 +251,7 @@ def replay_table(rows: list[dict[str, Any]]) -> str:
             r["effector"], r["policy"], str(r["ticks"]), f"{r['max_abs_diff']:.3f}",
             f"{r['mean_abs_diff']:.3f}", f"{r['rms_diff']:.3f}",
             f"{100 * r['frac_changed']:.1f}%",
-            "-" if first is None else f"{to_seconds(first):.2f}",
+            "-" if first is None else f"{to_seconds(first - t0):.2f}",
             f"{m['FUSED']}/{m['OVERRIDE']}/{m['FALLBACK']}/{m['IDLE']}",
         ])  # fmt: skip
     header = ["effector", "policy", "ticks", "max|d|", "mean|d|", "rms", "changed",
