@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -10,6 +14,7 @@ import sweep_support
 from click.testing import CliRunner
 
 from bbs_replay.cli import main
+from bbs_replay.fleet.sweep import read_rows
 from recorders.reader import load
 
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "logs" / "golden.mcap"
@@ -184,3 +189,30 @@ def test_report_over_many_logs_reports_an_unreadable_one_and_goes_on(
     assert res.exit_code == 0, res.output
     assert f"warning: {bad}" in res.stderr
     assert res.stdout.splitlines()[0].startswith("effector,behavior,policy,logs,presence_mean")
+
+
+@pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
+def test_a_stop_signal_ends_a_sweep_keeping_its_finished_rows(
+    tmp_path: Path, short: Path, sig: int, status: int
+) -> None:
+    bbs = str(Path(sys.executable).parent / "bbs")
+    out = tmp_path / "sweep"
+    cmd = [bbs, "sweep", "--scenario", str(short), "--seeds", "0-999", "--policy", "weighted",
+           "--duration", "20", "--workers", "1", "-o", str(out)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stderr is not None
+    started = proc.stderr.readline()  # "sweep of 1000 runs on ...": the pool is starting
+    assert "sweep of 1000 runs" in started, started
+    time.sleep(3.0)
+    proc.send_signal(sig)
+    try:
+        _, stderr = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+    assert proc.returncode == status, stderr
+    assert "Traceback" not in stderr
+    assert f"interrupted by {signal.Signals(sig).name}:" in stderr, stderr
+    kept = read_rows(out).height
+    assert 0 < kept < 1000, stderr
+    assert f"{kept} of 1000 runs are in {out}" in stderr, stderr

@@ -74,6 +74,7 @@ def sweep_cmd(
     from .. import get_policy
     from ..fleet import Grid, make_executor, parse_seeds, parse_settings, run_sweep
     from ..sim import load_scenario
+    from ..stop import signal_name, stop_on_signals
 
     if duration is not None and duration >= 10**9 * NS_PER_S:
         raise BBSError(f"--duration must be under 1e9 s, got {duration / NS_PER_S:g} s")
@@ -102,21 +103,28 @@ def sweep_cmd(
                                     show_pos=True)  # fmt: skip
             bar.__enter__()
 
-    try:
-        res = run_sweep(
-            grid, out_dir, executor, keep_logs=keep_logs, influence=not no_influence,
-            on_start=on_start, on_row=lambda _row: bar.update(1) if bar is not None else None,
-        )  # fmt: skip
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+    # SIGTERM (a supervisor, a cluster's job scheduler), SIGHUP (a closed terminal) and Ctrl-C
+    # all stop the sweep as Ctrl-C does: the driver waits on the pool, so each raises at once
+    # (Stopped is a KeyboardInterrupt); run_sweep keeps the finished rows and stops the pool
+    with stop_on_signals() as flag:
+        flag.raise_on_signal()
+        try:
+            res = run_sweep(
+                grid, out_dir, executor, keep_logs=keep_logs, influence=not no_influence,
+                on_start=on_start,
+                on_row=lambda _row: bar.update(1) if bar is not None else None,
+            )  # fmt: skip
+        finally:
+            if bar is not None:
+                bar.__exit__(None, None, None)
     if res.interrupted:
+        how = f" by {signal_name(flag.signum)}" if flag.signum else ""
         click.echo(
-            f"interrupted: {res.skipped + res.ran} of {res.total} runs are in {out_dir}; "
+            f"interrupted{how}: {res.skipped + res.ran} of {res.total} runs are in {out_dir}; "
             "run the same command again to finish",
             err=True,
         )
-        sys.exit(130)
+        sys.exit(flag.exit_status or 130)
     if res.errors:
         click.echo(f"warning: {res.errors} run(s) failed twice; their rows hold the error",
                    err=True)  # fmt: skip

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from ..errors import BBSError
+from ..stop import SIGNALS as STOP_SIGNALS
 
 CONNECT_TIMEOUT_S = 10.0  # how long to try reaching a Dask scheduler
 
@@ -90,8 +91,10 @@ class InProcess:
 
 
 def _ignore_sigint() -> None:
-    # Ctrl-C is the driver's to handle: it keeps the finished rows and stops the pool.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Ctrl-C, SIGTERM and SIGHUP are the driver's to handle (a terminal or a supervisor
+    # signals the whole process group): it keeps the finished rows and stops the pool.
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def _context() -> Any:
