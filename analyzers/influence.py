@@ -21,6 +21,7 @@ from bbs_replay.errors import ConfigError
 from bbs_replay.policies import Policy
 from bbs_replay.replay import Prepared, prepare
 from bbs_replay.runlog import RunLog
+from bbs_replay.timeutil import MAX_NS
 
 from .shapley import (
     BATCH_BUDGET,
@@ -228,7 +229,10 @@ def vote_stats(
             .group_by(["effector", "behavior"])
             .agg(
                 pl.len().alias("votes"),
-                (pl.col("lifetime_ns").mean() / NS).alias("mean_lifetime_s"),
+                # a lifetime of MAX_NS never ends (a ROS input with timeout 0 is imported so):
+                # left out of the mean, which is null when no vote of the behavior expires
+                (pl.col("lifetime_ns").filter(pl.col("lifetime_ns") < MAX_NS).mean() / NS)
+                .alias("mean_lifetime_s"),
                 pl.col("priority").mean().alias("mean_priority"),
             )
         )

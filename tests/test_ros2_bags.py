@@ -285,3 +285,19 @@ def test_the_readme_ros2_tour_runs_as_written(
         code, out, err = run(*args)
         assert code == 0, (args, out, err)
     assert (tmp_path / "weighted_bag" / "metadata.yaml").exists()
+
+
+def test_a_report_leaves_never_expiring_votes_out_of_the_mean_lifetime(imported: Path) -> None:
+    from analyzers.report import build_report
+
+    log = load(imported)
+    rows = build_report(log, shapley=False, with_seed_claim=False)["rows"]
+    life = {r["behavior"]: r["mean_lifetime_s"] for r in rows
+            if r["effector"] == "linear_x" and r["votes"]}  # fmt: skip
+    # recovery's timeout is 0: its votes never expire (lifetime 2**62 ns), so it has no mean
+    # (not 4.6e9 s); the others' timeouts are 0.3-0.5 s
+    never = log.votes.filter(pl.col("behavior") == "recovery")["lifetime_ns"]
+    assert never.len() > 0 and (never == 2**62).all()
+    assert life["recovery"] is None
+    others = [v for b, v in life.items() if b != "recovery"]
+    assert others and all(0.0 < v < 0.501 for v in others), life

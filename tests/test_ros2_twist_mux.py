@@ -252,3 +252,4 @@ def test_random_streams_replay_as_the_reference_model(
     if not any(m[1].startswith("/vel") for m in msgs):
         return
     assert mux(tmp_path, msgs) == reference(msgs)
+
