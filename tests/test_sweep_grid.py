@@ -50,7 +50,10 @@ def test_an_unknown_key_suggests_the_closest_ones() -> None:
         ("behaviors.cruise=1", "is a table"),
         ("behaviors.cruise.priority", "KEY=VALUE"),
         ("scenario.seed=1,2", "--seeds"),
-        ("world.buoys=1", "single values"),
+        ("world.buoys=1", r"world\.buoys is a list; name one entry's key, e\.g\. world\.buoys\["),
+        ("world.current[0].vx=1", r"world\.current is not a list"),
+        ("world.buoys[1]=1", "is a table"),
+        ("world.buoys[1].nope=1", r"'world\.buoys\[1\]' has no key 'nope'"),
     ],
 )
 def test_bad_settings_are_refused(item: str, match: str) -> None:
@@ -78,6 +81,24 @@ def test_a_setting_changes_only_its_key_and_no_setting_keeps_the_text() -> None:
     new = apply_setting(sc, {"behaviors.track_buoy.priority": 45.0})
     assert new.config.behaviors.track_buoy.priority == 45.0
     assert new.config.world == sc.config.world
+
+
+def test_an_entry_of_a_list_of_tables_is_set_by_its_index() -> None:
+    sc = load_scenario("default")
+    [(key, values)] = parse_settings(["world.buoys[2].x=40,50"])
+    assert (key, values) == ("world.buoys[2].x", [40.0, 50.0])
+    new = apply_setting(sc, {key: 50.0})
+    assert new.config.world.buoys[2].x == 50.0
+    assert new.config.world.buoys[2].y == sc.config.world.buoys[2].y
+    assert [b for i, b in enumerate(new.config.world.buoys) if i != 2] == [
+        b for i, b in enumerate(sc.config.world.buoys) if i != 2]  # fmt: skip
+    assert apply_setting(sc, {"world.obstacles[0].radius": 1.25}).config.world.obstacles[
+        0].radius == 1.25  # fmt: skip
+    n = len(sc.config.world.buoys)
+    with pytest.raises(ConfigError, match=rf"world\.buoys has {n} entries in default\.toml"):
+        apply_setting(sc, {f"world.buoys[{n}].x": 1.0})
+    with pytest.raises(ConfigError, match=r"world\.buoys\[2\]: buoy at x=900 is outside the canal"):
+        apply_setting(sc, {"world.buoys[2].x": 900.0})
 
 
 def test_the_grid_is_policy_then_setting_then_seed_with_stable_ids() -> None:

@@ -30,8 +30,8 @@ from .params import Duration
 )  # fmt: skip
 @click.option(
     "--set", "sets", multiple=True, metavar="KEY=V1[,V2...]",
-    help="Sweep a scenario key over values, e.g. behaviors.track_buoy.priority=10,20,40 "
-    "(repeatable: the product).",
+    help="Sweep a scenario key over values, e.g. behaviors.track_buoy.priority=10,20,40 or "
+    "world.buoys[2].x=40,50 (repeatable: the product).",
 )  # fmt: skip
 @click.option("--duration", type=Duration(minimum=1), default=None,
               help="Simulated time per run, e.g. 30s (default: the scenario's).")  # fmt: skip

@@ -58,23 +58,50 @@ def parse_seeds(text: str) -> list[int]:
 # --------------------------------------------------------------------------- settings
 
 
+_ENTRY_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)\[(\d+)\]")
+
+
+def _key_parts(key: str) -> list[tuple[str, int | None]]:
+    """``world.buoys[2].x`` to ``[("world", None), ("buoys", 2), ("x", None)]``: a part is a
+    name, or a name and the 0-based index of an entry of that list (as the scenario's own
+    error messages spell it)."""
+    out: list[tuple[str, int | None]] = []
+    for part in key.split("."):
+        m = _ENTRY_RE.fullmatch(part)
+        out.append((m.group(1), int(m.group(2))) if m else (part, None))
+    return out
+
+
 def _field_type(key: str) -> type[Any]:
     """The schema type (int, float, bool or str) of a dotted scenario key, or a
-    ConfigError naming the key and suggesting the closest ones."""
+    ConfigError naming the key and suggesting the closest ones. A list of tables (the
+    buoys, the obstacles) is entered by index: ``world.buoys[2].x``."""
     cls: Any = Config
-    parts = key.split(".")
-    for i, part in enumerate(parts):
+    parts = _key_parts(key)
+    for i, (part, index) in enumerate(parts):
         hints = typing.get_type_hints(cls)
         fields = [f.name for f in dataclasses.fields(cls)]
-        where = ".".join(parts[:i])
+        where = ".".join(key.split(".")[:i])
         if part not in hints:
             close = difflib.get_close_matches(part, fields, n=3, cutoff=0.5)
-            listing = ", ".join(".".join([*parts[:i], c]) for c in close)
+            listing = ", ".join(".".join([*key.split(".")[:i], c]) for c in close)
             hint = f" (did you mean {listing}?)" if close else ""
             known = f"{where!r} has no key {part!r}" if where else f"no table {part!r}"
             raise ConfigError(f"--set {key}: unknown scenario key: {known}{hint}")
         tp = hints[part]
         last = i == len(parts) - 1
+        args = typing.get_args(tp)
+        entries = (typing.get_origin(tp) is tuple and len(args) == 2 and args[1] is Ellipsis
+                   and dataclasses.is_dataclass(args[0]))  # fmt: skip
+        if entries != (index is not None):
+            name = ".".join([*key.split(".")[:i], part])
+            if entries:
+                first = dataclasses.fields(args[0])[0].name
+                raise ConfigError(f"--set {key}: {name} is a list; name one entry's key, "
+                                  f"e.g. {name}[0].{first}")  # fmt: skip
+            raise ConfigError(f"--set {key}: {name} is not a list; it takes no [index]")
+        if entries:
+            tp = args[0]
         if dataclasses.is_dataclass(tp):
             if last:
                 raise ConfigError(f"--set {key}: is a table; name one of its keys")
@@ -146,13 +173,21 @@ def apply_setting(scenario: Scenario, setting: Mapping[str, Any]) -> Scenario:
     if not setting:
         return scenario
     data = tomllib.loads(scenario.text)
-    for key, value in setting.items():
-        *tables, last = key.split(".")
-        node = data
-        for t in tables:
-            node = node.setdefault(t, {})
-        node[last] = value
     label = setting_label(setting)
+    for key, value in setting.items():
+        *tables, (last, _) = _key_parts(key)
+        node = data
+        for i, (name, index) in enumerate(tables):
+            if index is None:
+                node = node.setdefault(name, {})
+                continue
+            entries = node.get(name, [])
+            if not index < len(entries):
+                where = ".".join([*key.split(".")[:i], name])
+                raise ConfigError(f"--set {key}: {where} has {len(entries)} entries in "
+                                  f"{scenario.source}, so no [{index}]")  # fmt: skip
+            node = entries[index]
+        node[last] = value
     try:
         return parse_scenario(dump_toml(data), source=f"{scenario.source} with {label}")
     except ConfigError as err:
