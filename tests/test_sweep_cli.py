@@ -198,12 +198,16 @@ def test_a_stop_signal_ends_a_sweep_keeping_its_finished_rows(
     bbs = str(Path(sys.executable).parent / "bbs")
     out = tmp_path / "sweep"
     cmd = [bbs, "sweep", "--scenario", str(short), "--seeds", "0-999", "--policy", "weighted",
-           "--duration", "20", "--workers", "1", "-o", str(out)]  # fmt: skip
+           "--duration", "20", "--workers", "1", "--keep-logs", "-o", str(out)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    assert proc.stderr is not None
-    started = proc.stderr.readline()  # "sweep of 1000 runs on ...": the pool is starting
-    assert "sweep of 1000 runs" in started, started
-    time.sleep(3.0)
+    # the one worker writes a run's log, returns its row, then starts the next run: once two
+    # logs are there, at least the first row has been sent to the driver
+    deadline = time.monotonic() + 120
+    while len(list((out / "logs").glob("*.mcap"))) < 2:
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "no run finished in 120 s"
+        time.sleep(0.05)
+    time.sleep(0.2)
     proc.send_signal(sig)
     try:
         _, stderr = proc.communicate(timeout=60)
