@@ -33,6 +33,7 @@ from .timeutil import MAX_NS
 from .vote import Ballot, Vote, check_ballot
 
 _CONTROL, _WORLD, _SENSOR, _BEHAVIOR, _ARRIVAL, _EFFECTOR = range(6)
+_NEVER = 1 << 64  # later than any run's end (times are at most 2**62 past an epoch ns start)
 
 
 class World(Protocol):
@@ -320,8 +321,6 @@ class RunState:
             # the world's optional hooks, looked up once rather than at every physics step
             snapshot = getattr(world, "snapshot", None)
             done = getattr(world, "done", None)
-            if world is not None:
-                self.push(self.base, _WORLD, 0, 0)
             for cls, comps in (
                 (_SENSOR, self.sensors),
                 (_BEHAVIOR, self.behaviors),
@@ -335,17 +334,33 @@ class RunState:
             step = max(1, (self.end_ns - self.base) // 100)
             next_progress = self.base + step
             # The loop below runs once per event (about 200 per simulated second for the
-            # boat), so its hot names are locals and the world's physics step, the most
-            # frequent event, is tested first; the order of events is the heap's alone.
-            heap, heappop, heappush = self.heap, heapq.heappop, heapq.heappush
+            # boat), so its hot names are locals. The world's physics step, the most frequent
+            # event, is not in the heap: its next instant is ``world_t``, and it goes before
+            # the heap's first event when that is later, or at the same instant of a later
+            # class (only controls sort before it): the order of the heap with it inside.
+            heap, heappop = self.heap, heapq.heappop
             end_ns, period = self.end_ns, self.physics_period_ns
             sinks = self.sinks
-            while heap and heap[0][0] < end_ns:
+            world_t = self.base if world is not None else _NEVER
+            while True:
+                if heap:
+                    top = heap[0]
+                    t = top[0]
+                    in_world = world_t < t or (world_t == t and top[1] > _WORLD)
+                    if in_world:
+                        t = world_t
+                else:
+                    t, in_world = world_t, True
+                if t >= end_ns:
+                    break
                 if stop is not None and stop.signum is not None:
                     summary.interrupted = True
                     stopped_early = True
                     break
-                t, cls, key, _, payload = heappop(heap)
+                if in_world:
+                    cls = _WORLD
+                else:
+                    t, cls, key, _, payload = heappop(heap)
                 if self.wall:
                     delay = t - time.time_ns()
                     if delay > 0:
@@ -366,8 +381,7 @@ class RunState:
                     if done is not None and done():
                         stopped_early = True
                         break
-                    self.counter += 1
-                    heappush(heap, (t + period, _WORLD, 0, self.counter, 0))
+                    world_t = t + period
                 elif cls == _ARRIVAL:
                     self.arrive(t, payload)
                 elif cls == _EFFECTOR:

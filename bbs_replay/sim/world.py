@@ -14,28 +14,65 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
+from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from ..timeutil import NS_PER_S, hz
+from . import kernels as K  # noqa: N812 - the layout's names, short
 from .scenario import Config, ObstacleSpec
 
 
-@dataclass(slots=True)
-class Mover:
-    """An obstacle's state: rocks have zero velocity."""
+def _state_property(i: int, doc: str) -> Any:
+    """An attribute kept in a state array's slot ``i`` (read as a Python float)."""
 
-    name: str
-    x: float
-    y: float
-    radius: float
-    vx: float
-    vy: float
-    moving: bool
+    def get(self: Any) -> float:
+        return self._s.item(i)  # type: ignore[no-any-return]
+
+    def set_(self: Any, value: float) -> None:
+        self._s[i] = value
+
+    return property(get, set_, doc=doc)
+
+
+class Mover:
+    """An obstacle's state: rocks have zero velocity. Its position and velocity are row
+    ``j`` of the world's movers array, which the compiled physics step moves."""
+
+    __slots__ = ("_j", "_m", "name")
+
+    def __init__(self, name: str, table: np.ndarray, j: int) -> None:
+        self.name, self._m, self._j = name, table, j
 
     @classmethod
-    def of(cls, o: ObstacleSpec) -> Mover:
-        return cls(o.name, o.x, o.y, o.radius, o.vx, o.vy, o.vx != 0.0 or o.vy != 0.0)
+    def table(cls, obstacles: Sequence[ObstacleSpec]) -> tuple[np.ndarray, list[Mover]]:
+        """The movers array of ``obstacles`` (rows x, y, radius, vx, vy, moving) and one
+        ``Mover`` per row."""
+        m = np.zeros((len(obstacles), 6), dtype=np.float64)
+        for j, o in enumerate(obstacles):
+            m[j] = (o.x, o.y, o.radius, o.vx, o.vy, 1.0 if (o.vx != 0.0 or o.vy != 0.0) else 0.0)
+        return m, [cls(o.name, m, j) for j, o in enumerate(obstacles)]
+
+    def _get(self, k: int) -> float:
+        return self._m.item(self._j, k)  # type: ignore[no-any-return]
+
+    def _set(self, k: int, value: float) -> None:
+        self._m[self._j, k] = value
+
+    x = property(lambda self: self._get(K.MX), lambda self, v: self._set(K.MX, v))
+    y = property(lambda self: self._get(K.MY), lambda self, v: self._set(K.MY, v))
+    radius = property(lambda self: self._get(K.MR), lambda self, v: self._set(K.MR, v))
+    vx = property(lambda self: self._get(K.MVX), lambda self, v: self._set(K.MVX, v))
+    vy = property(lambda self: self._get(K.MVY), lambda self, v: self._set(K.MVY, v))
+
+    @property
+    def moving(self) -> bool:
+        return self._get(K.MMOVING) != 0.0
+
+    def __repr__(self) -> str:
+        return (f"Mover({self.name!r}, x={self.x!r}, y={self.y!r}, radius={self.radius!r}, "
+                f"vx={self.vx!r}, vy={self.vy!r})")  # fmt: skip
 
 
 class Boat:
@@ -45,28 +82,34 @@ class Boat:
     (``speed_tau_s``); the yaw rate follows the commanded turn rate times the steerage
     factor, 0 below ``min_steer_speed_mps`` rising linearly to 1 at ``full_steer_speed_mps``,
     with lag ``turn_tau_s``. The boat moves along its heading at its speed, plus the current.
+
+    The state and the commands live in the world's state array (``kernels.py``'s layout),
+    which the compiled physics step updates; the attributes read and write it.
     """
 
     __slots__ = (
-        "cmd_speed",
-        "cmd_turn",
-        "heading",
+        "_s",
         "max_speed",
         "max_turn",
         "radius",
         "spec",
-        "speed",
         "steer_full",
         "steer_min",
         "tau_speed",
         "tau_turn",
-        "x",
-        "y",
-        "yaw_rate",
     )
 
-    def __init__(self, config: Config) -> None:
+    x = _state_property(K.X, "m along the canal")
+    y = _state_property(K.Y, "m across the canal, from the right bank")
+    heading = _state_property(K.HEADING, "rad, counter-clockwise from +x, in [-pi, pi)")
+    speed = _state_property(K.SPEED, "m/s through the water")
+    yaw_rate = _state_property(K.YAW, "rad/s")
+    cmd_speed = _state_property(K.CMD_SPEED, "the speed effector's last output")
+    cmd_turn = _state_property(K.CMD_TURN, "the turn-rate effector's last output")
+
+    def __init__(self, config: Config, state: np.ndarray | None = None) -> None:
         b = config.boat
+        self._s = K.new_state()[0] if state is None else state
         self.spec = config
         self.radius = b.radius_m
         self.max_speed = b.max_speed_mps
@@ -75,6 +118,9 @@ class Boat:
         self.tau_turn = b.turn_tau_s
         self.steer_min = b.min_steer_speed_mps
         self.steer_full = b.full_steer_speed_mps
+        s = self._s
+        s[K.MAX_SPEED], s[K.MAX_TURN], s[K.RADIUS] = self.max_speed, self.max_turn, self.radius
+        s[K.STEER_MIN], s[K.STEER_FULL] = self.steer_min, self.steer_full
         self.reset()
 
     def reset(self) -> None:
@@ -87,7 +133,7 @@ class Boat:
         self.cmd_turn = 0.0
 
     def steerage(self) -> float:
-        u = self.speed
+        u: float = self.speed
         if u <= self.steer_min:
             return 0.0
         if u >= self.steer_full:
@@ -95,7 +141,8 @@ class Boat:
         return (u - self.steer_min) / (self.steer_full - self.steer_min)
 
     def integrate(self, dt: float, a_speed: float, a_turn: float) -> None:
-        """One step of ``dt`` s; ``a_*`` are the lags' exact discrete gains 1-exp(-dt/tau)."""
+        """One step of ``dt`` s; ``a_*`` are the lags' exact discrete gains 1-exp(-dt/tau).
+        (The world's step runs the compiled form of these statements, ``kernels.py``.)"""
         cmd_u = min(max(self.cmd_speed, 0.0), self.max_speed)
         cmd_r = min(max(self.cmd_turn, -self.max_turn), self.max_turn) * self.steerage()
         self.speed += a_speed * (cmd_u - self.speed)
@@ -103,8 +150,33 @@ class Boat:
         self.heading = (self.heading + self.yaw_rate * dt + math.pi) % (2 * math.pi) - math.pi
 
 
+def _count_property(i: int, doc: str) -> Any:
+    """An attribute kept in the world's counts array, slot ``i``."""
+
+    def get(self: Any) -> int:
+        return self._c.item(i)  # type: ignore[no-any-return]
+
+    def set_(self: Any, value: int) -> None:
+        self._c[i] = value
+
+    return property(get, set_, doc=doc)
+
+
 class CanalWorld:
-    """The boat-and-buoys world of the seed's Player/Stage demo."""
+    """The boat-and-buoys world of the seed's Player/Stage demo.
+
+    The physics step is compiled (``kernels.physics_step``, the same floats as the plain
+    Python it replaces): the boat's and the world's scalars live in one float64 array
+    (``_s``), the counters in an int64 one (``_c``), the movers in a table (``_m``); the
+    attributes below read and write them. Contacts, passes and docking, rare, are kept in
+    Python from the step's flags.
+    """
+
+    next_buoy = _count_property(K.NEXT_BUOY, "the index of the next buoy of the course")
+    buoys_passed = _count_property(K.PASSED, "buoys passed so far")
+    buoys_skipped = _count_property(K.SKIPPED, "buoys left behind unpassed")
+    min_clearance = _state_property(K.MIN_CLEAR, "the hull's least clearance so far, m")
+    path_length = _state_property(K.PATH, "m travelled, with the current")
 
     def __init__(self, config: Config) -> None:
         self.config = config
@@ -114,36 +186,54 @@ class CanalWorld:
         self.pass_distance = w.pass_distance_m
         self.current = (w.current.vx, w.current.vy)
         self.buoys = [(b.x, b.y, b.color, b.radius) for b in w.buoys]
+        self._b = np.array([(b.x, b.y) for b in w.buoys], dtype=np.float64).reshape(-1, 2)
         self.dock = w.dock
-        self.boat = Boat(config)
+        self._s, self._c = K.new_state()
+        self.boat = Boat(config, self._s)
         self.snapshot_period_ns = hz(config.scenario.snapshot_hz)
         self.movers: list[Mover] = []
+        self._m = np.zeros((0, 6), dtype=np.float64)
         self._rngs: dict[str, random.Random] = {}
         self.seed = 0
         self.reset(0)
+
+    @property
+    def docked_at_ns(self) -> int | None:
+        return self._docked_at_ns
+
+    @docked_at_ns.setter
+    def docked_at_ns(self, t_ns: int | None) -> None:
+        self._docked_at_ns = t_ns
+        self._c[K.DOCKED] = t_ns is not None
 
     # -- the World protocol
     def reset(self, seed: int) -> None:
         self.seed = seed
         self._rngs = {}
         self.boat.reset()
-        self.movers = [Mover.of(o) for o in self.config.world.obstacles]
+        s, c = self._s, self._c
+        s[K.WIDTH], s[K.LENGTH], s[K.PASS_D] = self.width, self.length, self.pass_distance
+        s[K.CUR_X], s[K.CUR_Y] = self.current
+        d = self.dock
+        s[K.DOCK_X], s[K.DOCK_Y], s[K.DOCK_R], s[K.DOCK_V] = d.x, d.y, d.radius, d.max_speed_mps
+        c[:] = 0
+        self._m, self.movers = Mover.table(self.config.world.obstacles)
+        # touching[0], [1]: the right and left bank; [2 + j]: mover j (see kernels.clearance)
+        self._touch = np.zeros(2 + len(self.movers), dtype=np.bool_)
+        self._touch_names = ["bank_right", "bank_left", *(m.name for m in self.movers)]
         # whether a physics step has obstacles to move (a mover's ``moving`` never changes)
-        self._any_moving = any(m.moving for m in self.movers)
+        c[K.ANY_MOVING] = any(m.moving for m in self.movers)
         self.t_ns: int | None = None
         self.t0_ns = 0  # the first step's time: run start (epoch ns under a wall clock)
         self._dt_ns = 0
         self._a_speed = self._a_turn = 0.0
-        self.next_buoy = 0
-        self.buoys_passed = 0
-        self.buoys_skipped = 0
         self.collisions = 0
         self.contacts: list[tuple[int, str]] = []  # (t_ns, what) of each collision
         self.passes: list[tuple[int, int]] = []  # (t_ns, buoy index) of each pass
         self.in_contact: set[str] = set()
         self.min_clearance = math.inf
         self.path_length = 0.0
-        self.docked_at_ns: int | None = None
+        self.docked_at_ns = None
         self._next_snapshot_ns = 0
         self._update_clearance()
 
@@ -167,20 +257,24 @@ class CanalWorld:
             self._dt_ns = dt_ns
             self._a_speed = 1.0 - math.exp(-dt / self.boat.tau_speed)
             self._a_turn = 1.0 - math.exp(-dt / self.boat.tau_turn)
-        boat = self.boat
-        boat.integrate(dt, self._a_speed, self._a_turn)
-        cx, cy = self.current
-        speed, heading = boat.speed, boat.heading
-        dx = (speed * math.cos(heading) + cx) * dt
-        dy = (speed * math.sin(heading) + cy) * dt
-        boat.x += dx
-        boat.y += dy
-        self.path_length += math.hypot(dx, dy)
-        if self._any_moving:
-            self._move_obstacles(dt)
-        self._update_clearance()
-        self._update_buoys()
-        self._update_dock(t_ns)
+        # the boat, its motion with the current, the movers, the clearance, the buoys and the
+        # dock, compiled; what is left (contacts, a pass, docking) comes back as flags
+        flags = K.physics_step(
+            self._s, self._c, self._m, self._b, self._touch, dt, self._a_speed, self._a_turn
+        )
+        if flags:
+            self._after_step(flags, t_ns)
+
+    def _after_step(self, flags: int, t_ns: int) -> None:
+        if flags & K.TOUCHING:
+            self._contacts()
+            flags = K.buoys_and_dock(self._s, self._c, self._b)
+        if flags & K.LEFT_CONTACT:
+            self.in_contact = set()
+        if flags & K.PASSED_BUOY:
+            self.passes.append((self.t_ns or 0, self.next_buoy - 1))
+        if flags & K.DOCKED_NOW:
+            self._docked_at_ns = t_ns
 
     def done(self) -> bool:
         d = self.docked_at_ns
@@ -250,103 +344,30 @@ class CanalWorld:
         }
 
     # -- internals
-    def _move_obstacles(self, dt: float) -> None:
-        for m in self.movers:
-            if not m.moving:
-                continue
-            m.x += m.vx * dt
-            m.y += m.vy * dt
-            r = m.radius
-            if m.y < r or m.y > self.width - r:
-                m.vy = -m.vy
-                m.y = min(max(m.y, r), self.width - r)
-            if m.x < r or m.x > self.length - r:
-                m.vx = -m.vx
-                m.x = min(max(m.x, r), self.length - r)
-
     def _update_clearance(self) -> None:
         """Clearance of the hull to the banks and obstacles; a new contact is a collision,
-        after which the boat is pushed back out and stopped.
+        after which the boat is pushed back out and stopped (``kernels.clearance``, then
+        the contacts here)."""
+        flags = K.clearance(self._s, self._c, self._m, self._touch)
+        if flags & K.TOUCHING:
+            self._contacts()
+        elif flags & K.LEFT_CONTACT:
+            self.in_contact = set()
 
-        Runs at every physics step, so it is written with locals and without building a set
-        when nothing touches (the common case); the arithmetic is the plain one, operation
-        for operation, so that a run's bytes do not depend on this form."""
-        b = self.boat
-        r = b.radius
-        by = b.y
-        width = self.width
-        a, c = by - r, width - by - r
-        clear = c if c < a else a  # min(a, c): the same float, NaN too
-        touching: set[str] | None = None
-        if by - r < 0.0:
-            touching = {"bank_right"}
-            b.y = r
-        elif by + r > width:
-            touching = {"bank_left"}
-            b.y = width - r
-        hypot = math.hypot
-        for m in self.movers:
-            bx, by = b.x, b.y
-            dx, dy = bx - m.x, by - m.y
-            # a mover farther along the canal than the clearance so far by a metre (far
-            # above rounding) is neither the nearest thing nor touching: skip its hypot
-            reach = r + m.radius + 1.0
-            if (dx > reach or -dx > reach) and (dx > clear + reach or -dx > clear + reach):
-                continue
-            d = hypot(dx, dy)
-            c = d - r - m.radius
-            if c < clear:
-                clear = c
-            if c < 0.0:
-                if touching is None:
-                    touching = set()
-                touching.add(m.name)
-                push = (r + m.radius) / d if d > 0 else 1.0
-                b.x, b.y = m.x + dx * push, m.y + dy * push
-        if touching is None:
-            if self.in_contact:
-                self.in_contact = set()
-            if clear < 0.0:
-                clear = 0.0
-            if clear < self.min_clearance:
-                self.min_clearance = clear
-            return
-        if touching:
-            new = touching - self.in_contact
-            if new:
-                self.collisions += len(new)
-                self.contacts.extend((self.t_ns or 0, n) for n in sorted(new))
-                b.speed = 0.0
-                b.yaw_rate = 0.0
+    def _contacts(self) -> None:
+        """Something touches (``kernels.clearance`` said so): the new contacts are
+        collisions, after which the boat is stopped."""
+        names = self._touch_names
+        touching = {names[i] for i in np.flatnonzero(self._touch)}
+        new = touching - self.in_contact
+        if new:
+            self.collisions += len(new)
+            self.contacts.extend((self.t_ns or 0, n) for n in sorted(new))
+            self.boat.speed = 0.0
+            self.boat.yaw_rate = 0.0
         self.in_contact = touching
-        self.min_clearance = min(self.min_clearance, max(clear, 0.0))
-
-    def _update_buoys(self) -> None:
-        """Buoy ``j >= next`` reached within ``pass_distance_m``: passed; any skipped ones
-        before it are missed for good (the course is the list order)."""
-        b = self.boat
-        bx, by = b.x, b.y
-        d2 = self.pass_distance * self.pass_distance
-        reach = self.pass_distance + 1.0  # a buoy farther along x than this is not reached
-        buoys = self.buoys
-        for j in range(self.next_buoy, len(buoys)):
-            x, y, _, _ = buoys[j]
-            if bx - x > reach or x - bx > reach:
-                continue
-            if (bx - x) ** 2 + (by - y) ** 2 <= d2:
-                self.buoys_skipped += j - self.next_buoy
-                self.buoys_passed += 1
-                self.passes.append((self.t_ns or 0, j))
-                self.next_buoy = j + 1
-                break
-
-    def _update_dock(self, t_ns: int) -> None:
-        if self.docked_at_ns is not None:
-            return
-        b = self.boat
-        d = self.dock
-        if math.hypot(b.x - d.x, b.y - d.y) <= d.radius and b.speed <= d.max_speed_mps:
-            self.docked_at_ns = t_ns
+        self._c[K.N_CONTACT] = len(touching)
+        self.min_clearance = min(self.min_clearance, max(self._s.item(K.CLEAR), 0.0))
 
     # -- for sensors
     def obstacles_now(self) -> list[Mover]:
