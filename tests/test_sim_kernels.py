@@ -235,3 +235,63 @@ def test_state_arrays_are_float64_and_counts_int64() -> None:
     s, c = w._s, w._c
     assert s.dtype == np.float64 and c.dtype == np.int64 and s.shape == (K.N_STATE,)
     assert type(w.boat.x) is float and type(w.buoys_passed) is int
+
+
+def test_the_compiled_random_stream_is_pythons() -> None:
+    for seed in ("bbs-sim/0/sonar", 12345):
+        r = random.Random(seed)
+        mt, aux = K.rng_to_arrays(r.getstate())
+        for i in range(3000):
+            if i % 3 == 0:
+                assert r.random() == K.py_random(mt), i
+            else:
+                assert same(r.gauss(0.0, 0.7), K.py_gauss(mt, aux, 0.0, 0.7)), i
+        back = random.Random()
+        back.setstate(K.rng_from_arrays(mt, aux))
+        assert back.getstate() == r.getstate()
+
+
+def test_a_stream_is_handed_between_python_and_the_kernels() -> None:
+    w = CanalWorld(load_scenario("default").config)
+    w.reset(3)
+    plain = random.Random("bbs-sim/3/sonar")
+    got = [w.rng("sonar").random()]
+    mt, aux = w.compiled_rng("sonar")
+    got += [K.py_random(mt), K.py_gauss(mt, aux, 0.0, 1.0)]
+    got += [w.rng("sonar").gauss(0.0, 1.0), w.rng("sonar").random()]  # the cached second one
+    mt, aux = w.compiled_rng("sonar")
+    got.append(K.py_random(mt))
+    want = [plain.random(), plain.random(), plain.gauss(0.0, 1.0), plain.gauss(0.0, 1.0),
+            plain.random(), plain.random()]  # fmt: skip
+    assert got == want
+
+
+@pytest.mark.parametrize("scenario", ["default", "harder"])
+def test_sonar_kernel_is_the_python_sonar_bit_for_bit(scenario: str) -> None:
+    """Two worlds of one seed, the boat placed at random (near the rocks and movers often),
+    one sampled by the kernel, the other by the plain statements: the same ranges, the same
+    noise stream."""
+    from bbs_replay.sim import build
+
+    sc = load_scenario(scenario)
+    a, b = build(sc, seed=5), build(sc, seed=5)
+    a.world.reset(5)
+    b.world.reset(5)
+    sa, sb = a.agent.sensors["sonar"], b.agent.sensors["sonar"]
+    r = random.Random(scenario)
+    w = a.world
+    targets = [(m.x, m.y) for m in w.movers]
+    for i in range(3000):
+        if r.random() < 0.7:
+            tx, ty = r.choice(targets)
+            x, y = tx + r.uniform(-12, 12), ty + r.uniform(-12, 12)
+        else:
+            x, y = r.uniform(0, w.length), r.uniform(0, w.width)
+        h = r.uniform(-math.pi, math.pi)
+        for world in (a.world, b.world):
+            world.boat.x, world.boat.y, world.boat.heading = x, y, h
+        got = sa.sample(i)
+        want = sb.sample_python(i)  # type: ignore[attr-defined]
+        assert got["angles"] == want["angles"]
+        assert [bits(v) for v in got["ranges"]] == [bits(v) for v in want["ranges"]], i
+        assert all(type(v) is float for v in got["ranges"])

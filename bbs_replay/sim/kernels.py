@@ -276,3 +276,119 @@ def new_state() -> tuple[np.ndarray, np.ndarray]:
     s = np.zeros(N_STATE, dtype=np.float64)
     s[TWO] = 2.0
     return s, np.zeros(N_COUNTS, dtype=np.int64)
+
+
+# -- Python's random.Random (MT19937), compiled, so that a compiled sensor draws its noise from
+# the same stream: ``mt`` holds the 624 words and the position (CPython's ``getstate()``), and
+# ``aux[0]`` the cached second Gaussian of ``Random.gauss`` (NaN: none; a drawn value is never
+# NaN). The world hands a stream over between Python and the kernels (``CanalWorld.rng``).
+_MT_N, _MT_M = 624, 397
+
+
+def rng_to_arrays(state: tuple) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+    """``random.Random.getstate()`` as the kernels' arrays."""
+    version, words, gauss_next = state
+    assert version == 3 and len(words) == _MT_N + 1
+    mt = np.array(words, dtype=np.int64)
+    aux = np.array([math.nan if gauss_next is None else gauss_next], dtype=np.float64)
+    return mt, aux
+
+
+def rng_from_arrays(mt: np.ndarray, aux: np.ndarray) -> tuple:  # type: ignore[type-arg]
+    """The kernels' arrays as a ``random.Random.setstate()`` argument."""
+    g = aux.item(0)
+    return (3, tuple(int(w) for w in mt), None if g != g else g)
+
+
+@njit(cache=True)
+def _genrand(mt):
+    """CPython's ``genrand_uint32``."""
+    i = mt[_MT_N]
+    if i >= _MT_N:
+        for kk in range(_MT_N):
+            y = (mt[kk] & 0x80000000) | (mt[(kk + 1) % _MT_N] & 0x7FFFFFFF)
+            v = mt[(kk + _MT_M) % _MT_N] ^ (y >> 1)
+            if y & 1:
+                v ^= 0x9908B0DF
+            mt[kk] = v
+        i = 0
+    y = mt[i]
+    mt[_MT_N] = i + 1
+    y ^= y >> 11
+    y ^= (y << 7) & 0x9D2C5680
+    y ^= (y << 15) & 0xEFC60000
+    y ^= y >> 18
+    return y & 0xFFFFFFFF
+
+
+@njit(cache=True)
+def py_random(mt):
+    """``random.Random.random()``: 53 bits from two words."""
+    a = _genrand(mt) >> 5
+    b = _genrand(mt) >> 6
+    return (a * 67108864.0 + b) * (1.0 / 9007199254740992.0)
+
+
+@njit(cache=True)
+def py_gauss(mt, aux, mu, sigma):
+    """``random.Random.gauss(mu, sigma)`` (random.py's, with its cached second value)."""
+    z = aux[0]
+    aux[0] = math.nan
+    if z != z:
+        x2pi = py_random(mt) * (2.0 * math.pi)
+        g2rad = math.sqrt(-2.0 * math.log(1.0 - py_random(mt)))
+        z = math.cos(x2pi) * g2rad
+        aux[0] = math.sin(x2pi) * g2rad
+    return mu + z * sigma
+
+
+@njit(cache=True)
+def sonar(s, movers, angles, max_r, noise, dropout, mt, aux, out):
+    """``Sonar.sample``'s ranges into ``out``: each beam to the nearest bank or obstacle,
+    obstacles beyond the range by a metre left out, then dropout or Gaussian noise drawn
+    from the sensor's stream."""
+    bx = s[X]
+    by = s[Y]
+    heading = s[HEADING]
+    width = s[WIDTH]
+    reach = max_r + 1.0
+    far = py_square(reach, s[TWO])
+    n = movers.shape[0]
+    obs = np.empty((n, 5), dtype=np.float64)
+    k = 0
+    for j in range(n):
+        ox = movers[j, MX] - bx
+        oy = movers[j, MY] - by
+        rad = movers[j, MR]
+        d2 = ox * ox + oy * oy
+        if d2 > far and math.sqrt(d2) - rad > reach:
+            continue
+        obs[k, 0] = ox
+        obs[k, 1] = oy
+        obs[k, 2] = rad
+        obs[k, 3] = d2
+        obs[k, 4] = rad * rad
+        k += 1
+    for i in range(angles.shape[0]):
+        h = heading + angles[i]
+        ux = math.cos(h)
+        uy = math.sin(h)
+        r = max_r
+        if uy < -1e-9:
+            r = py_min(r, -by / uy)
+        elif uy > 1e-9:
+            r = py_min(r, (width - by) / uy)
+        for q in range(k):
+            rad = obs[q, 2]
+            along = obs[q, 0] * ux + obs[q, 1] * uy
+            if along <= 0.0 or along - rad >= r:
+                continue
+            perp2 = obs[q, 3] - along * along
+            rad2 = obs[q, 4]
+            if perp2 < rad2:
+                r = py_min(r, along - math.sqrt(rad2 - perp2))
+        if py_random(mt) < dropout:
+            r = max_r
+        elif r < max_r:
+            r = py_min(max_r, py_max(0.0, r + py_gauss(mt, aux, 0.0, noise)))
+        out[i] = r

@@ -11,8 +11,11 @@ import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
+import numpy as np
+
 from ..components import FieldType, Sensor
 from ..timeutil import hz, millis
+from . import kernels as K  # noqa: N812 - the layout's names, short
 from .scenario import DOCK_COLOR, CameraSpec, PositionSpec, SonarSpec
 from .world import CanalWorld
 
@@ -137,8 +140,22 @@ class Sonar(_SimSensor):
         half = math.radians(spec.fan_deg) / 2
         n = spec.beams
         self.angles = [-half + 2 * half * i / (n - 1) for i in range(n)]
+        self._angle_array = np.array(self.angles, dtype=np.float64)
+        self._ranges = np.empty(n, dtype=np.float64)
 
     def sample(self, t_ns: int) -> Mapping[str, Any]:
+        # compiled (``kernels.sonar``, the statements of ``sample_python`` and the same
+        # stream of noise): 19 beams with a Gaussian each were a tenth of a run in Python
+        w = self.world
+        mt, aux = w.compiled_rng(self.name)
+        spec = self.spec
+        out = self._ranges
+        K.sonar(w.state_array, w.mover_table, self._angle_array, spec.range_m, spec.noise_m,
+                spec.dropout, mt, aux, out)  # fmt: skip
+        return {"angles": list(self.angles), "ranges": out.tolist()}
+
+    def sample_python(self, t_ns: int) -> Mapping[str, Any]:
+        """:meth:`sample` in plain Python: the specification of the kernel (tests)."""
         w = self.world
         b = w.boat
         rng = w.rng(self.name)

@@ -194,6 +194,7 @@ class CanalWorld:
         self.movers: list[Mover] = []
         self._m = np.zeros((0, 6), dtype=np.float64)
         self._rngs: dict[str, random.Random] = {}
+        self._compiled_rngs: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         self.seed = 0
         self.reset(0)
 
@@ -210,6 +211,7 @@ class CanalWorld:
     def reset(self, seed: int) -> None:
         self.seed = seed
         self._rngs = {}
+        self._compiled_rngs = {}
         self.boat.reset()
         s, c = self._s, self._c
         s[K.WIDTH], s[K.LENGTH], s[K.PASS_D] = self.width, self.length, self.pass_distance
@@ -242,7 +244,29 @@ class CanalWorld:
         r = self._rngs.get(name)
         if r is None:
             r = self._rngs[name] = random.Random(f"bbs-sim/{self.seed}/{name}")
+        handed = self._compiled_rngs.pop(name, None)
+        if handed is not None:  # the kernels drew from it last: take their state back
+            r.setstate(K.rng_from_arrays(*handed))
         return r
+
+    def compiled_rng(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """The generator for ``name`` as the kernels' arrays (``kernels.py``): the same
+        stream as :meth:`rng`'s, handed over (either side may draw next)."""
+        handed = self._compiled_rngs.get(name)
+        if handed is None:
+            handed = K.rng_to_arrays(self.rng(name).getstate())
+            self._compiled_rngs[name] = handed
+        return handed
+
+    @property
+    def state_array(self) -> np.ndarray:
+        """The boat's and the world's scalars (``kernels.py``'s layout), for compiled sensors."""
+        return self._s
+
+    @property
+    def mover_table(self) -> np.ndarray:
+        """The movers' rows (``kernels.py``'s layout), for compiled sensors."""
+        return self._m
 
     def step(self, t_ns: int, dt_ns: int) -> None:
         if self.t_ns is None:
