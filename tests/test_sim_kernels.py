@@ -295,3 +295,44 @@ def test_sonar_kernel_is_the_python_sonar_bit_for_bit(scenario: str) -> None:
         assert got["angles"] == want["angles"]
         assert [bits(v) for v in got["ranges"]] == [bits(v) for v in want["ranges"]], i
         assert all(type(v) is float for v in got["ranges"])
+
+
+@pytest.mark.parametrize("sensor", ["camera", "position"])
+def test_camera_and_position_kernels_are_the_python_sensors(sensor: str) -> None:
+    """As the sonar's: random poses (often among the buoys and near the dock), the kernel
+    against the plain statements, every field's bits and types."""
+    from bbs_replay.sim import build
+
+    sc = load_scenario("default")
+    a, b = build(sc, seed=11), build(sc, seed=11)
+    a.world.reset(11)
+    b.world.reset(11)
+    sa, sb = a.agent.sensors[sensor], b.agent.sensors[sensor]
+    r = random.Random(sensor)
+    w = a.world
+    targets = [(x, y) for x, y, _, _ in w.buoys] + [(w.dock.x, w.dock.y)]
+    blobs = 0
+    for i in range(3000):
+        if r.random() < 0.7:
+            tx, ty = r.choice(targets)
+            x, y = tx + r.uniform(-25, 5), ty + r.uniform(-8, 8)
+        else:
+            x, y = r.uniform(0, w.length), r.uniform(0, w.width)
+        h = r.uniform(-math.pi, math.pi) if r.random() < 0.5 else r.gauss(0.0, 0.3)
+        u = r.choice([0.0, r.uniform(0, 3)])
+        for world in (a.world, b.world):
+            world.boat.x, world.boat.y, world.boat.heading, world.boat.speed = x, y, h, u
+        got, want = sa.sample(i), sb.sample_python(i)  # type: ignore[attr-defined]
+        blobs += got.get("count", 0)
+        assert list(got) == list(want)
+        for key in want:
+            g, v = got[key], want[key]
+            if isinstance(v, list):
+                assert [type(e) for e in g] == [type(e) for e in v], key
+                assert [bits(e) if type(e) is float else e for e in g] == [
+                    bits(e) if type(e) is float else e for e in v
+                ], (i, key)
+            else:
+                assert type(g) is type(v) and (bits(g) == bits(v) if type(v) is float
+                                               else g == v), (i, key)  # fmt: skip
+    assert sensor != "camera" or blobs > 1000

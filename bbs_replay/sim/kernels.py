@@ -392,3 +392,49 @@ def sonar(s, movers, angles, max_r, noise, dropout, mt, aux, out):
         elif r < max_r:
             r = py_min(max_r, py_max(0.0, r + py_gauss(mt, aux, 0.0, noise)))
         out[i] = r
+
+
+@njit(cache=True, inline="always")
+def _wrap(a):
+    """``sensors._wrap``: an angle into [-pi, pi)."""
+    return py_mod(a + math.pi, 2 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def position(s, xy_sd, heading_sd, speed_sd, mt, aux):
+    """``Position.sample``'s fields (x, y, heading, speed), noise drawn in that order."""
+    x = s[X] + py_gauss(mt, aux, 0.0, xy_sd)
+    y = s[Y] + py_gauss(mt, aux, 0.0, xy_sd)
+    heading = _wrap(s[HEADING] + py_gauss(mt, aux, 0.0, heading_sd))
+    speed = py_max(0.0, s[SPEED] + py_gauss(mt, aux, 0.0, speed_sd))
+    return x, y, heading, speed
+
+
+@njit(cache=True)
+def camera(s, targets, half_fov, p_detect, range_sd, bearing_sd, mt, aux, out, which):
+    """``Camera.sample``'s blobs: ``targets`` rows (x, y, radius, max range); blob ``k``'s
+    bearing, range and size in ``out[0..2, k]``, its target's row in ``which[k]``. Returns
+    the number of blobs."""
+    bx = s[X]
+    by = s[Y]
+    heading = s[HEADING]
+    k = 0
+    for j in range(targets.shape[0]):
+        max_range = targets[j, 3]
+        dx = targets[j, 0] - bx
+        dy = targets[j, 1] - by
+        rng_m = py_hypot(dx, dy)
+        if rng_m > max_range or rng_m < 0.3:
+            continue
+        bearing = _wrap(math.atan2(dy, dx) - heading)
+        if abs(bearing) > half_fov:
+            continue
+        if py_random(mt) > p_detect * (1.0 - 0.5 * rng_m / max_range):
+            continue
+        measured = py_max(0.1, rng_m * (1.0 + py_gauss(mt, aux, 0.0, range_sd)))
+        out[0, k] = _wrap(bearing + py_gauss(mt, aux, 0.0, bearing_sd))
+        out[1, k] = measured
+        out[2, k] = 2.0 * math.atan2(targets[j, 2], measured)
+        which[k] = j
+        k += 1
+    return k

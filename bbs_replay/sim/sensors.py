@@ -59,8 +59,31 @@ class Camera(_SimSensor):
         dock_size = max(world.dock.radius * 0.5, 1.0)
         self.targets = [(x, y, c, r, spec.range_m) for x, y, c, r in world.buoys]
         self.targets.append((d.x, d.y, DOCK_COLOR, dock_size, spec.dock_range_m))
+        self._target_array = np.array([(x, y, r, m) for x, y, _, r, m in self.targets],
+                                      dtype=np.float64).reshape(-1, 4)  # fmt: skip
+        self._colors = [c for _, _, c, _, _ in self.targets]
+        self._out = np.empty((3, len(self.targets)), dtype=np.float64)
+        self._which = np.empty(len(self.targets), dtype=np.int64)
 
     def sample(self, t_ns: int) -> Mapping[str, Any]:
+        # compiled (``kernels.camera``: the statements of ``sample_python``, the same stream)
+        w = self.world
+        mt, aux = w.compiled_rng(self.name)
+        spec = self.spec
+        out, which = self._out, self._which
+        k = K.camera(w.state_array, self._target_array, self.half_fov, spec.p_detect,
+                     spec.range_noise_frac, self.bearing_sd, mt, aux, out, which)  # fmt: skip
+        colors = self._colors
+        return {
+            "count": k,
+            "bearing": out[0, :k].tolist(),
+            "range": out[1, :k].tolist(),
+            "size": out[2, :k].tolist(),
+            "color": [colors[j] for j in which[:k].tolist()],
+        }
+
+    def sample_python(self, t_ns: int) -> Mapping[str, Any]:
+        """:meth:`sample` in plain Python: the specification of the kernel (tests)."""
         w = self.world
         b = w.boat
         rng = w.rng(self.name)
@@ -111,6 +134,16 @@ class Position(_SimSensor):
         self.heading_sd = math.radians(spec.heading_noise_deg)
 
     def sample(self, t_ns: int) -> Mapping[str, Any]:
+        # compiled (``kernels.position``: the statements of ``sample_python``, the same stream)
+        w = self.world
+        mt, aux = w.compiled_rng(self.name)
+        s = self.spec
+        x, y, heading, speed = K.position(w.state_array, s.xy_noise_m, self.heading_sd,
+                                          s.speed_noise_mps, mt, aux)  # fmt: skip
+        return {"x": x, "y": y, "heading": heading, "speed": speed}
+
+    def sample_python(self, t_ns: int) -> Mapping[str, Any]:
+        """:meth:`sample` in plain Python: the specification of the kernel (tests)."""
         w = self.world
         b = w.boat
         gauss = w.rng(self.name).gauss
