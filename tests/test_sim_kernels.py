@@ -336,3 +336,23 @@ def test_camera_and_position_kernels_are_the_python_sensors(sensor: str) -> None
                 assert type(g) is type(v) and (bits(g) == bits(v) if type(v) is float
                                                else g == v), (i, key)  # fmt: skip
     assert sensor != "camera" or blobs > 1000
+
+
+def test_avoid_obstacles_beam_pass_is_the_python_pass() -> None:
+    from bbs_replay.sim import build
+
+    setup = build(load_scenario("default"))
+    b = setup.agent.behaviors["avoid_obstacle"]
+    sonar = setup.agent.sensors["sonar"]
+    angles = list(sonar.angles)  # type: ignore[attr-defined]
+    r = random.Random(3)
+    safe = b.spec.safe_m  # type: ignore[attr-defined]
+    thirty = math.radians(30)
+    for n in range(5000):
+        fan = angles if n % 3 else [r.uniform(-1.5, 1.5) for _ in angles] + [0.0, -0.0, 1e-10]
+        ranges = [r.choice([safe, safe * 2.5, r.uniform(0, safe), 0.0, r.uniform(0, 30)])
+                  for _ in fan]  # fmt: skip
+        weights = [r.uniform(0.2, 1.0) for _ in fan]
+        got = K.sonar_threat(np.array(fan), np.array(ranges), np.array(weights), safe, thirty)
+        want = b.threat_python(fan, ranges, weights)  # type: ignore[attr-defined]
+        assert [bits(v) for v in got] == [bits(v) for v in want], n

@@ -11,10 +11,13 @@ import random
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
+import numpy as np
+
 from ..components import Behavior
 from ..records import Reading
 from ..timeutil import hz, millis, seconds
 from ..vote import Ballot
+from . import kernels as K  # noqa: N812 - the layout's names, short
 from .scenario import (
     BUOY_COLORS,
     DOCK_COLOR,
@@ -196,6 +199,7 @@ class AvoidObstacle(_SimBehavior):
         self.side = 0.0
         self._angles: list[float] = []
         self._weights: list[float] = []
+        self._arrays = (np.empty(0), np.empty(0))
 
     def setup(self) -> None:
         self.side = 0.0
@@ -206,28 +210,21 @@ class AvoidObstacle(_SimBehavior):
             return None
         s = self.spec
         safe, imminent = s.safe_m, s.imminent_m
-        clear = safe
-        front = safe
-        push_left = push_right = 0.0  # how much the near echoes on each side threaten
-        free_left = free_right = 0.0
-        angles = sonar["angles"]
+        angles, ranges = sonar["angles"], sonar["ranges"]
         if angles != self._angles:  # the beams' weights, computed once per fan
             self._angles = list(angles)
             self._weights = [
                 s.side_weight + (1.0 - s.side_weight) * max(math.cos(a), 0.0) for a in angles
             ]
-        for a, r, weight in zip(angles, sonar["ranges"], self._weights, strict=True):
-            # a beam matters as if nearer the more it points ahead (weight)
-            closeness = max(0.0, (safe - r) / safe) * weight
-            clear = min(clear, safe - (safe - r) * weight if r < safe else r)
-            if abs(a) <= _THIRTY_DEG:
-                front = min(front, r)
-            if a > 1e-9:
-                push_left += closeness
-                free_left += min(r, safe * 2)
-            elif a < -1e-9:
-                push_right += closeness
-                free_right += min(r, safe * 2)
+            self._arrays = (np.array(angles, dtype=np.float64),
+                            np.array(self._weights, dtype=np.float64))  # fmt: skip
+        if len(ranges) != len(angles):
+            raise ValueError("sonar reading: as many ranges as angles expected")
+        # the pass over the beams, compiled (the same statements; see ``threat_python``)
+        clear, front, push_left, push_right, free_left, free_right = K.sonar_threat(
+            self._arrays[0], np.array(ranges, dtype=np.float64), self._arrays[1], safe,
+            _THIRTY_DEG,
+        )  # fmt: skip
         if clear >= safe:
             self.side = 0.0
             return None
@@ -250,6 +247,31 @@ class AvoidObstacle(_SimBehavior):
             Ballot(TURN, turn, prio, self.lifetime_ns),
             Ballot(SPEED, max(speed, s.min_speed_mps), prio, self.lifetime_ns),
         ]
+
+
+    def threat_python(
+        self, angles: list[float], ranges: list[float], weights: list[float]
+    ) -> tuple[float, float, float, float, float, float]:
+        """``kernels.sonar_threat`` in plain Python: its specification (tests)."""
+        s = self.spec
+        safe = s.safe_m
+        clear = safe
+        front = safe
+        push_left = push_right = 0.0  # how much the near echoes on each side threaten
+        free_left = free_right = 0.0
+        for a, r, weight in zip(angles, ranges, weights, strict=True):
+            # a beam matters as if nearer the more it points ahead (weight)
+            closeness = max(0.0, (safe - r) / safe) * weight
+            clear = min(clear, safe - (safe - r) * weight if r < safe else r)
+            if abs(a) <= _THIRTY_DEG:
+                front = min(front, r)
+            if a > 1e-9:
+                push_left += closeness
+                free_left += min(r, safe * 2)
+            elif a < -1e-9:
+                push_right += closeness
+                free_right += min(r, safe * 2)
+        return clear, front, push_left, push_right, free_left, free_right
 
 
 class Dock(_SimBehavior):

@@ -438,3 +438,31 @@ def camera(s, targets, half_fov, p_detect, range_sd, bearing_sd, mt, aux, out, w
         which[k] = j
         k += 1
     return k
+
+
+@njit(cache=True)
+def sonar_threat(angles, ranges, weights, safe, thirty_deg):
+    """``AvoidObstacle.step``'s pass over the beams: the weighted clearance, the nearest
+    echo ahead, and per side the threat and the free room (``clear, front, push_left,
+    push_right, free_left, free_right``)."""
+    clear = safe
+    front = safe
+    push_left = 0.0
+    push_right = 0.0
+    free_left = 0.0
+    free_right = 0.0
+    for i in range(angles.shape[0]):
+        a = angles[i]
+        r = ranges[i]
+        weight = weights[i]
+        closeness = py_max(0.0, (safe - r) / safe) * weight
+        clear = py_min(clear, safe - (safe - r) * weight if r < safe else r)
+        if abs(a) <= thirty_deg:
+            front = py_min(front, r)
+        if a > 1e-9:
+            push_left += closeness
+            free_left += py_min(r, safe * 2)
+        elif a < -1e-9:
+            push_right += closeness
+            free_right += py_min(r, safe * 2)
+    return clear, front, push_left, push_right, free_left, free_right
