@@ -53,6 +53,7 @@ MESSAGE_HEADER_FORMAT = "BQHIQQ"
 MESSAGE_HEADER = struct.Struct("<" + MESSAGE_HEADER_FORMAT)
 MESSAGE_HEADER_SIZE = MESSAGE_HEADER.size  # 31
 _pack_header = MESSAGE_HEADER.pack
+_MESSAGE = Opcode.MESSAGE
 
 
 def _at(fmt: str, k: int) -> int:
@@ -195,24 +196,13 @@ class ChunkedWriter:
         )
 
     # -- messages
+    # ``add_record`` and ``add_message`` run once per message (15,000 times in a default boat
+    # run), so the open chunk's bookkeeping is written out in each: a call less per message.
     def add_record(self, channel_id: int, log_time: int, record: bytes) -> None:
         """Append a complete, packed Message record (``MESSAGE_HEADER`` + data)."""
         buf = self._buf
         self._index[channel_id].extend((log_time, len(buf)))
         buf += record
-        self._added(log_time, len(buf))
-
-    def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
-        buf = self._buf
-        self._index[channel_id].extend((log_time, len(buf)))
-        buf += _pack_header(
-            Opcode.MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, publish_time
-        )
-        buf += data  # appended, not concatenated to the header first: one copy less
-        self._added(log_time, len(buf))
-
-    def _added(self, log_time: int, size: int) -> None:
-        """The open chunk's bookkeeping after one message, and whether to close it."""
         n = self._n_in_chunk = self._n_in_chunk + 1
         if n == 1:
             self._chunk_start = self._chunk_end = log_time
@@ -220,18 +210,43 @@ class ChunkedWriter:
             self._chunk_end = log_time
         elif log_time < self._chunk_start:
             self._chunk_start = log_time
-        # the wall clock is read every 16 messages only (it costs as much as the rest), and
-        # whenever the log's own clock has moved on by the flush interval, so that a slow
-        # real-time robot (a few messages a second) is flushed about every second too
-        if size >= self.chunk_size:
+        if len(buf) >= self.chunk_size:
             self.close_chunk()
         elif self._by_log_time:
             if log_time - self._chunk_start >= self._interval_ns:
                 self.close_chunk()
         elif not n & 15 or log_time >= self._next_check:
-            self._next_check = log_time + self._interval_ns
-            if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self._check_wall(log_time)
+
+    def add_message(self, channel_id: int, log_time: int, publish_time: int, data: bytes) -> None:
+        buf = self._buf
+        self._index[channel_id].extend((log_time, len(buf)))
+        buf += _pack_header(
+            _MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, publish_time
+        )
+        buf += data  # appended, not concatenated to the header first: one copy less
+        n = self._n_in_chunk = self._n_in_chunk + 1
+        if n == 1:
+            self._chunk_start = self._chunk_end = log_time
+        elif log_time > self._chunk_end:
+            self._chunk_end = log_time
+        elif log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if len(buf) >= self.chunk_size:
+            self.close_chunk()
+        elif self._by_log_time:
+            if log_time - self._chunk_start >= self._interval_ns:
                 self.close_chunk()
+        elif not n & 15 or log_time >= self._next_check:
+            self._check_wall(log_time)
+
+    def _check_wall(self, log_time: int) -> None:
+        # the wall clock is read every 16 messages only (it costs as much as the rest), and
+        # whenever the log's own clock has moved on by the flush interval, so that a slow
+        # real-time robot (a few messages a second) is flushed about every second too
+        self._next_check = log_time + self._interval_ns
+        if time.monotonic() - self._last_flush >= self.flush_interval_s:
+            self.close_chunk()
 
     def close_chunk(self) -> None:
         """Close the open chunk (if it holds a message), write it with its message indexes,

@@ -467,8 +467,10 @@ class McapRecorder(BaseSink):
         w, enc = self._w, self._world_enc
         if w is None or enc is None:
             return
+        channels = self._topic_ch
         for topic, data in enc.encode(t_ns, snapshot):
-            w.add_message(self._world_channel(topic), t_ns, t_ns, data)
+            cid = channels.get(topic)
+            w.add_message(self._world_channel(topic) if cid is None else cid, t_ns, t_ns, data)
         self.counts["world"] += 1
         self.last_t_ns = t_ns
 

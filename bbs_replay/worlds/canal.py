@@ -177,6 +177,13 @@ def _cylinder_field(x: float, y: float, r: float) -> bytes:
 
 for _probe in ((1.5, -2.25, 0.75), (0.0, -0.0, 3.0), (1e300, 5e-324, 2.0)):
     assert _cylinder_field(*_probe) == len_field(_ENTITY_CYLINDERS, _cylinder(*_probe))
+_CYL_FIELD_LEN = _CYL_STRUCT.size
+_SMALL_BYTES = [bytes([i]) for i in range(128)]
+# the pose's frame id, then len_field(_IN_FRAME_POSE, _POSE_POS + position + ...)'s key and
+# length, then _POSE_POS
+_POSE_LEN = len(_POSE_POS) + _VEC3.size + len(_POSE_ORI) + _QUAT4.size
+_POSE_HEAD = _WORLD_ID + _SMALL_BYTES[_IN_FRAME_POSE] + varint(_POSE_LEN) + _POSE_POS
+_TF_HEAD = _TF_FRAMES + _TF_TRANSLATION
 
 
 class CanalEncoder:
@@ -185,6 +192,11 @@ class CanalEncoder:
     def __init__(self, message_class: Callable[[str], Any]) -> None:
         self._message_class = message_class
         self._entity_ids: dict[str, bytes] = {}
+        self._state_heads: dict[str, bytes] = {}
+        self._sec: int | None = None
+        self._sec_bytes = b""
+        self._nsec_bytes: dict[int, bytes] = {}
+        self._entity_heads: dict[tuple[str, int], tuple[bytes, bytes]] = {}
 
     def scene(self, t_ns: int, geometry: Mapping[str, Any]) -> list[tuple[str, bytes]]:
         """The static scene at start (none if the geometry does not have the canal's shape:
@@ -194,7 +206,8 @@ class CanalEncoder:
 
     def encode(self, t_ns: int, snapshot: Mapping[str, Any]) -> list[tuple[str, bytes]]:
         """A snapshot's messages, by hand: these fixed messages cost several times more
-        through protobuf objects."""
+        through protobuf objects. Every part whose bytes depend only on a mover's name (its
+        name field and the lengths around it) is built once per name and kept."""
         boat = snapshot.get("boat")
         movers = snapshot.get("movers") or ()
         try:
@@ -206,8 +219,18 @@ class CanalEncoder:
         except (TypeError, ValueError, AttributeError) as err:
             raise ConfigError(f"world snapshot: malformed movers: {err}") from err
         out: list[tuple[str, bytes]] = []
-        stamp = _stamp_bytes(t_ns)  # the same Timestamp in the pose, the tf and the scene
-        if isinstance(boat, Mapping):
+        # the same Timestamp in the pose, the tf and the scene (its seconds' and nanoseconds'
+        # varints kept: a run's snapshots share a few nanosecond phases)
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        if sec != self._sec:
+            self._sec, self._sec_bytes = sec, _STAMP_SEC + varint(sec & _U64)
+        ns = self._nsec_bytes.get(nsec)
+        if ns is None:
+            if len(self._nsec_bytes) >= 4096:
+                self._nsec_bytes.clear()
+            ns = self._nsec_bytes[nsec] = _STAMP_NSEC + varint(nsec)
+        stamp = self._sec_bytes + ns
+        if type(boat) is dict or isinstance(boat, Mapping):
             x, y = float(boat.get("x", 0.0)), float(boat.get("y", 0.0))
             heading = float(boat.get("heading", 0.0))
             state = _WS_HEAD.pack(
@@ -215,34 +238,45 @@ class CanalEncoder:
                 _K_SPEED, float(boat.get("speed", 0.0)),
                 _K_YAW, float(boat.get("yaw_rate", 0.0)),
             ) + _WS_BUOYS + varint(int(snapshot.get("buoys_passed", 0)) & _U64)  # fmt: skip
-            for name, mx, my, mr in mv:
-                body = string_field(_MOVER_NAME, name) + _MOVER_XYR.pack(
-                    _M_X, mx, _M_Y, my, _M_R, mr
-                )
-                state += _WS_MOVER + varint(len(body)) + body
+            if mv:
+                heads = self._state_heads
+                parts = [state]
+                for name, mx, my, mr in mv:
+                    head = heads.get(name)
+                    if head is None:
+                        # _WS_MOVER + varint(len(body)) + body, body = name field + x, y, r
+                        nf = string_field(_MOVER_NAME, name)
+                        head = heads[name] = _WS_MOVER + varint(len(nf) + _MOVER_XYR.size) + nf
+                    parts.append(head)
+                    parts.append(_MOVER_XYR.pack(_M_X, mx, _M_Y, my, _M_R, mr))
+                state = b"".join(parts)
             out.append((STATE_TOPIC, state))
             # the boat's position and yaw quaternion, packed once for the pose and the tf
             position = _VEC3.pack(_VX, x, _VY, y, _VZ, 0.0)
             rotation = _QUAT4.pack(_QX, 0.0, _QY, 0.0, _QZ, math.sin(heading / 2),
                                    _QW, math.cos(heading / 2))  # fmt: skip
-            stamp_field = len_field(_IN_FRAME_STAMP, stamp)
-            pose = stamp_field + _WORLD_ID + len_field(
-                _IN_FRAME_POSE, _POSE_POS + position + _POSE_ORI + rotation
-            )
-            out.append((BOAT_TOPIC, pose))
+            stamp_field = _SMALL_BYTES[_IN_FRAME_STAMP] + varint(len(stamp)) + stamp
+            out.append((BOAT_TOPIC, b"".join(
+                (stamp_field, _POSE_HEAD, position, _POSE_ORI, rotation))))  # fmt: skip
             tf_stamp = stamp_field if _TF_STAMP == _IN_FRAME_STAMP else len_field(_TF_STAMP, stamp)
-            tf = tf_stamp + _TF_FRAMES + _TF_TRANSLATION + position + _TF_ROTATION + rotation
-            out.append((TF_TOPIC, tf))
+            out.append((TF_TOPIC, b"".join(
+                (tf_stamp, _TF_HEAD, position, _TF_ROTATION, rotation))))  # fmt: skip
         if mv:
-            stamp = len_field(_ENTITY_STAMP, stamp)
+            stamp = _SMALL_BYTES[_ENTITY_STAMP] + varint(len(stamp)) + stamp
             ids = self._entity_ids
-            scene = b"".join(
-                len_field(_SCENE_ENTITIES, stamp + (ids.get(name) or ids.setdefault(
-                    name, _WORLD_ID + string_field(_ENTITY_ID, f"obstacle/{name}")))
-                    + _cylinder_field(mx, my, mr))
-                for name, mx, my, mr in mv
-            )  # fmt: skip
-            out.append((SCENE_TOPIC, scene))
+            entity_heads = self._entity_heads
+            parts = []
+            for name, mx, my, mr in mv:
+                key = (name, len(stamp))
+                entity = entity_heads.get(key)
+                if entity is None:
+                    # len_field(_SCENE_ENTITIES, stamp + id + cylinder field): its key and length
+                    eid = ids.get(name) or ids.setdefault(
+                        name, _WORLD_ID + string_field(_ENTITY_ID, f"obstacle/{name}"))
+                    entity = entity_heads[key] = (_SMALL_BYTES[_SCENE_ENTITIES] + varint(
+                        len(stamp) + len(eid) + _CYL_FIELD_LEN), eid)  # fmt: skip
+                parts += (entity[0], stamp, entity[1], _cylinder_field(mx, my, mr))
+            out.append((SCENE_TOPIC, b"".join(parts)))
         return out
 
 
