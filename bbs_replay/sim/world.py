@@ -312,19 +312,14 @@ class CanalWorld:
         if t_ns < self._next_snapshot_ns:
             return None
         self._next_snapshot_ns = t_ns + self.snapshot_period_ns
-        b = self.boat
+        # read from the state arrays in one go each (``tolist`` gives Python floats)
+        x, y, heading, speed, yaw_rate = self._s[K.X : K.YAW + 1].tolist()
         return {
-            "boat": {
-                "x": b.x,
-                "y": b.y,
-                "heading": b.heading,
-                "speed": b.speed,
-                "yaw_rate": b.yaw_rate,
-            },
+            "boat": {"x": x, "y": y, "heading": heading, "speed": speed, "yaw_rate": yaw_rate},
             "movers": [
-                {"name": m.name, "x": m.x, "y": m.y, "radius": m.radius}
-                for m in self.movers
-                if m.moving
+                {"name": m.name, "x": row[K.MX], "y": row[K.MY], "radius": row[K.MR]}
+                for m, row in zip(self.movers, self._m.tolist(), strict=True)
+                if row[K.MMOVING] != 0.0
             ],
             "buoys_passed": self.buoys_passed,
         }
