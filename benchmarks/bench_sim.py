@@ -12,7 +12,9 @@ recording (issue 17: >= 1000x real time without recording, recording <= 20%).
 
 ``--baseline DIR`` (a checkout of another commit, e.g. ``git archive main | tar -x -C DIR``)
 runs this script there and here alternately, ``--rounds`` times each, in fresh processes, and
-prints each side's medians and the ratio: the before/after in one run. ``--memory`` prints
+prints each side's medians and the ratio: the before/after in one run. Each figure is also
+given by the process's CPU time (steadier than the wall clock when other jobs share the
+machine; the targets are the wall clock's). ``--memory`` prints
 the recorder's peak memory for runs of 1, 16 and 64 simulated minutes instead.
 """
 
@@ -38,6 +40,7 @@ def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
     sc = load_scenario(scenario)
     geometry = build(sc).world.geometry()
     walls = {"no sink": 0.0, "MemorySink": 0.0, "McapRecorder": 0.0}
+    cpus = dict.fromkeys(walls, 0.0)  # this process's CPU time: steadier on a shared machine
     sim_ns = events = 0
     with tempfile.TemporaryDirectory() as d:
         simulate(sc, seed=0, policy=policy)  # warm up (imports, caches)
@@ -49,9 +52,10 @@ def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
                     sinks = [MemorySink()]
                 else:
                     sinks = [McapRecorder(Path(d) / f"{seed}.mcap", geometry=geometry)]
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 s = simulate(sc, seed=seed, policy=policy, sinks=sinks)
                 walls[label] += time.perf_counter() - t0
+                cpus[label] += time.process_time() - c0
             sim_ns += s.end_ns
             events += s.readings + s.votes + s.outputs
     sim_s = sim_ns / 1e9
@@ -65,6 +69,8 @@ def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
         "wall": walls,
         "x": {k: sim_s / v for k, v in walls.items()},
         "share": (walls["McapRecorder"] - walls["no sink"]) / walls["McapRecorder"],
+        "cpu_x": {k: sim_s / v for k, v in cpus.items()},
+        "cpu_share": (cpus["McapRecorder"] - cpus["no sink"]) / cpus["McapRecorder"],
     }
 
 
@@ -102,6 +108,8 @@ def show(r: dict[str, Any], prefix: str = "") -> None:
             f"{r['events'] / wall:,.0f} readings+votes+outputs/s"
         )
     print(f"{prefix}recording share of a recorded run: {r['share']:.1%} (target <= 20%)")
+    cx = ", ".join(f"{k} {v:.0f}x" for k, v in r["cpu_x"].items())
+    print(f"{prefix}by CPU time: {cx}; recording share {r['cpu_share']:.1%}")
 
 
 def main() -> None:
@@ -146,8 +154,18 @@ def main() -> None:
             print(f"  {k:>12}: {med[name][k]:6.0f}x real time ({xs})")
         shares = ", ".join(f"{r['share']:.1%}" for r in rs)
         print(f"  recording share: {med[name]['share']:.1%} ({shares})")
+        if all("cpu_x" in r for r in rs):  # (a baseline from before this figure has none)
+            med[name]["cpu no sink"] = statistics.median(r["cpu_x"]["no sink"] for r in rs)
+            cx = ", ".join(f"{r['cpu_x']['no sink']:.0f}" for r in rs)
+            cs = ", ".join(f"{r['cpu_share']:.1%}" for r in rs)
+            cshare = statistics.median(r["cpu_share"] for r in rs)
+            print(f"  by CPU time: no sink {med[name]['cpu no sink']:.0f}x ({cx}); "
+                  f"recording share {cshare:.1%} ({cs})")  # fmt: skip
     for k in runs["baseline"][0]["x"]:
         print(f"ratio {k}: {med['this tree'][k] / med['baseline'][k]:.2f}x the baseline")
+    if all("cpu no sink" in m for m in med.values()):
+        r = med["this tree"]["cpu no sink"] / med["baseline"]["cpu no sink"]
+        print(f"ratio no sink by CPU time: {r:.2f}x the baseline")
 
 
 if __name__ == "__main__":
