@@ -207,9 +207,194 @@ def _svg(fig: Figure, label: str, prefix: str) -> str:
     text = buf.getvalue()
     text = text[text.index("<svg"):]
     # matplotlib numbers its ids per figure (figure_1, axes_1, ...): make them the page's own
-    text = re.sub(r'(\bid="|url\(#|href="#)', rf"\1{prefix}-", text)
+    for attr in (' id="', "url(#", 'href="#'):
+        text = text.replace(attr, f"{attr}{prefix}-")
     return re.sub(r'<svg([^>]*?) width="[^"]*" height="[^"]*"',
                   rf'<svg\1 role="img" aria-label="{_e(label)}"', text, count=1)  # fmt: skip
+
+
+def _ascent_descent(points: float) -> tuple[float, float]:
+    """The ascent and descent of a line of text in the rc's font at ``points``, as
+    matplotlib's text lays out one line (the font's typographic ascender and descender)."""
+    from matplotlib.font_manager import FontProperties, findfont, get_font
+
+    font = get_font(findfont(FontProperties(size=points)))
+    os2, head = font.get_sfnt_table("OS/2"), font.get_sfnt_table("head")
+    if os2 is None or head is None:
+        return 0.8 * points, 0.2 * points
+    em = head["unitsPerEm"]
+    return os2["sTypoAscender"] * points / em, -os2["sTypoDescender"] * points / em
+
+
+def _plain_axes(ax: Axes, *, grid: bool = True, xlabels: bool = True,
+                ylabels: bool = True) -> None:  # fmt: skip
+    """Draw ``ax``'s ticks, tick labels, axis labels and grid lines as a few plain artists
+    in place of its axes' own, which build five artists per tick and measure every label at
+    each draw: per axis one line of tick markers, one collection of grid lines and a text
+    per label, from the axis's own locator and formatter, in the rc styles and at the
+    places the axis would draw them (the y label clear of the widest tick label); an axis
+    with minor ticks or mathtext labels is left to draw itself. Call it last, when the
+    limits are final: nothing it adds moves them."""
+    import matplotlib as mpl
+    from matplotlib.collections import LineCollection
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.lines import Line2D
+    from matplotlib.markers import TICKDOWN, TICKLEFT
+    from matplotlib.text import Text
+    from matplotlib.textpath import text_to_path
+    from matplotlib.ticker import NullLocator
+    from matplotlib.transforms import ScaledTranslation
+
+    fig = ax.get_figure(root=False)
+    assert fig is not None
+    rc = cast(Any, mpl.rcParams)  # typed by literal key names
+    inch = fig.dpi_scale_trans
+    pad = rc["axes.labelpad"]
+    label_kw = {"fontsize": rc["axes.labelsize"], "color": rc["axes.labelcolor"]}
+    for name, axis, show in (("x", ax.xaxis, xlabels), ("y", ax.yaxis, ylabels)):
+        size, width = rc[f"{name}tick.major.size"], rc[f"{name}tick.major.width"]
+        color, fontsize = rc[f"{name}tick.color"], rc[f"{name}tick.labelsize"]
+        labelcolor = rc[f"{name}tick.labelcolor"]
+        labelcolor = color if labelcolor == "inherit" else labelcolor
+        lo, hi = sorted(axis.get_view_interval())
+        scale = axis.get_transform()
+        tlo, thi = scale.transform([lo, hi])
+        tol = 1e-10 * abs(thi - tlo)
+        locs = [float(v) for v in axis.get_major_locator()()
+                if tlo - tol <= scale.transform([v])[0] <= thi + tol]  # fmt: skip
+        formatter = axis.get_major_formatter()
+        labels = formatter.format_ticks(locs)
+        if any("$" in t for t in labels) or not isinstance(axis.get_minor_locator(),
+                                                           NullLocator):  # fmt: skip
+            continue  # mathtext or minor ticks (a log axis's own): the axis draws itself
+        labels = labels if show else []
+        axis.set_visible(False)
+        prop = FontProperties(size=fontsize)
+        tick_pad = size + rc[f"{name}tick.major.pad"]
+        if name == "x":
+            at = ax.get_xaxis_transform()
+            xy = (locs, [0.0] * len(locs))
+            segments = [[(v, 0.0), (v, 1.0)] for v in locs]
+            text_at, va, ha = ax.get_xaxis_text1_transform(tick_pad)
+        else:
+            at = ax.get_yaxis_transform()
+            xy = ([0.0] * len(locs), locs)
+            segments = [[(0.0, v), (1.0, v)] for v in locs]
+            text_at, va, ha = ax.get_yaxis_text1_transform(tick_pad)
+        marker = cast(Any, TICKDOWN if name == "x" else TICKLEFT)
+        fig.add_artist(Line2D(*xy, transform=at, ls="none", marker=marker, ms=size, mew=width,
+                              color=color))  # fmt: skip
+        if grid:  # in the axes, under its lines (axes.axisbelow "line")
+            ax.add_artist(LineCollection(segments, transform=at, zorder=1.5,
+                                         colors=rc["grid.color"],
+                                         linewidths=rc["grid.linewidth"],
+                                         linestyles=rc["grid.linestyle"]))  # fmt: skip
+        for v, t in zip(locs, labels, strict=False):
+            x, y = (v, 0.0) if name == "x" else (0.0, v)
+            fig.add_artist(Text(x, y, t, transform=text_at, va=va, ha=ha, fontsize=fontsize,
+                                color=labelcolor))  # fmt: skip
+        label = axis.get_label_text()
+        if name == "x":
+            clear = tick_pad + sum(_ascent_descent(fontsize)) if labels else 0.0
+            if label:
+                fig.add_artist(Text(0.5, 0.0, label, va="top", ha="center",
+                                    transform=ax.transAxes
+                                    + ScaledTranslation(0, -(clear + pad) / 72, inch),
+                                    **label_kw))  # fmt: skip
+        elif label:
+            wide = max((text_to_path.get_text_width_height_descent(t, prop, ismath=False)[0]
+                        for t in labels), default=0.0)  # fmt: skip
+            clear = tick_pad + wide if labels else 0.0
+            fig.add_artist(Text(0.0, 0.5, label, va="bottom", ha="center", rotation=90,
+                                rotation_mode="anchor", transform=ax.transAxes
+                                + ScaledTranslation(-(clear + pad) / 72, 0, inch),
+                                **label_kw))  # fmt: skip
+        offset = formatter.get_offset() if show else ""
+        if offset:  # a ScalarFormatter's common offset or exponent, where the axis puts it
+            x, y, dy, va, ha = ((1.0, 0.0, -clear - 3, "top", "right") if name == "x"
+                                else (0.0, 1.0, 3, "baseline", "left"))  # fmt: skip
+            fig.add_artist(Text(x, y, offset, va=va, ha=ha, fontsize=fontsize,
+                                color=labelcolor, transform=ax.transAxes
+                                + ScaledTranslation(0, dy / 72, inch)))  # fmt: skip
+
+
+def _plain_legend(ax: Axes, x: float, *, handles: Sequence[Any] | None = None,
+                  title: str | None = None,
+                  title_fontsize: float | None = None) -> None:  # fmt: skip
+    """A legend of ``ax``'s labelled artists (or ``handles``) to the right of it, its top
+    left corner at ``(x, 1)`` in axes coordinates, as plain artists: the places and sizes of
+    ``ax.legend(loc="upper left", bbox_to_anchor=(x, 1.0))`` with the rc's legend styles and
+    no frame, without the boxes a legend packs and measures at each draw. Lines (their
+    width, style and marker) and filled collections (their face) are drawn as the legend
+    draws them; a title is centred over the entries."""
+    import matplotlib as mpl
+    from matplotlib.collections import Collection
+    from matplotlib.font_manager import FontProperties
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Rectangle
+    from matplotlib.text import Text
+    from matplotlib.textpath import text_to_path
+    from matplotlib.transforms import Affine2D, ScaledTranslation
+
+    fig = ax.get_figure(root=False)
+    assert fig is not None
+    rc = cast(Any, mpl.rcParams)  # typed by literal key names
+    if handles is None:
+        handles, labels = ax.get_legend_handles_labels()
+    else:
+        labels = [h.get_label() for h in handles]
+    size = rc["legend.fontsize"]
+    title_size = title_fontsize or rc["legend.title_fontsize"] or rc["font.size"]
+
+    def width(text: str, points: float) -> float:
+        w, _, _ = text_to_path.get_text_width_height_descent(text, FontProperties(size=points),
+                                                             ismath=False)  # fmt: skip
+        return w
+
+    pad = (rc["legend.borderaxespad"] + rc["legend.borderpad"]) * size
+    sep = rc["legend.labelspacing"] * size
+    hlen, hhigh = rc["legend.handlelength"] * size, rc["legend.handleheight"] * size
+    textpad = rc["legend.handletextpad"] * size
+    color = rc["text.color"]
+    # points from the anchor (y up), evaluated at draw time like the axes' own transforms
+    at = (Affine2D().scale(1 / 72) + fig.dpi_scale_trans
+          + ScaledTranslation(x, 1.0, cast(Any, ax.transAxes)))  # fmt: skip
+    rows_w = hlen + textpad + max((width(t, size) for t in labels), default=0.0)
+    top, left = pad, pad  # below and right of the anchor
+    if title:
+        a, d = _ascent_descent(title_size)
+        title_w = width(title, title_size)
+        inner = max(rows_w, title_w)
+        fig.add_artist(Text(pad + (inner - title_w) / 2, -(top + a), title, transform=at,
+                            fontsize=title_size, va="baseline", ha="left", color=color))
+        top += a + d + sep
+        left = pad + (inner - rows_w) / 2
+    a, d = _ascent_descent(size)
+    for i, (h, t) in enumerate(zip(handles, labels, strict=True)):
+        y = -(top + i * (a + d + sep) + a)  # the row's baseline
+        if isinstance(h, Line2D):
+            mid = y + hhigh / 2
+            if h.get_linestyle() not in ("None", "none", "", " "):
+                line = Line2D([left, left + hlen], [mid, mid])
+                line.update_from(h)
+                line.set_marker("None")
+                line.set_transform(at)
+                line.set_clip_on(False)  # update_from copied the axes' clip
+                fig.add_artist(line)
+            if h.get_marker() not in ("None", "none", "", " ", None):
+                mark = Line2D([left + hlen / 2], [mid])
+                mark.update_from(h)
+                mark.set_linestyle("None")
+                mark.set_transform(at)
+                mark.set_clip_on(False)
+                fig.add_artist(mark)
+        elif isinstance(h, Collection):
+            face = h.get_facecolor()
+            fig.add_artist(Rectangle((left, y), hlen, hhigh, lw=0, transform=at,
+                                     facecolor=face[0] if len(face) else "none",
+                                     alpha=h.get_alpha()))  # fmt: skip
+        fig.add_artist(Text(left + hlen + textpad, y, t, transform=at, fontsize=size,
+                            va="baseline", ha="left", color=color))  # fmt: skip
 
 
 def _colors(names: Sequence[str]) -> dict[str, str]:
@@ -224,6 +409,8 @@ def _percent_axis(ax: Axes) -> None:
 
 def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[str, str],
                      unit: str, k: int) -> str:  # fmt: skip
+    from matplotlib.ticker import FixedLocator
+
     rep, win = data.report, data.window
     start = int(log.start_ns)
     policies = [p for p in rep["policies"] if (eff, p) in data.results]
@@ -258,7 +445,7 @@ def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[st
         note = " (dotted: the effector's range)" if bounds else ""
         ax.set_title(f"{eff}: output over time{note}", loc="left",
                      y=1.0)  # a fixed title position: no layout pass to place it
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        _plain_legend(ax, 1.01)
         for ax, p in zip(axes[1:], policies, strict=True):
             tw = data.results[(eff, p)].tw
             bins = series.influence_bins(tw, win, start, INFLUENCE_BINS)
@@ -268,18 +455,18 @@ def _effector_figure(data: ReportData, log: RunLog, eff: str, colors: Mapping[st
                          colors=[colors[n] for n in bins.behaviors] + [_IDLE_COLOR],
                          labels=[*bins.behaviors, "idle (nobody)"])  # fmt: skip
             ax.set_ylim(0, 1)
-            ax.set_yticks([0, 0.5, 1])
+            ax.yaxis.set_major_locator(FixedLocator([0, 0.5, 1]))
             _percent_axis(ax)
-            ax.grid(False)
             tag = "live" if p == rep["live_policy"] else "re-fused"
             ax.set_title(f"share of the output under {p} ({tag}; attribution: "
                          f"{tw.attribution or 'generic'})", loc="left", y=1.0)  # fmt: skip
             ax.set_ylabel("share")
             if ax is axes[1]:
-                ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), title="behavior",
-                          title_fontsize=8.5)  # fmt: skip
+                _plain_legend(ax, 1.01, title="behavior", title_fontsize=8.5)
         axes[-1].set_xlabel("time since log start (s)")
         axes[-1].set_xlim(win.start_ns / 1e9 - start / 1e9, (win.end_ns - start) / 1e9)
+        for i, ax in enumerate(axes):
+            _plain_axes(ax, grid=i == 0, xlabels=i == len(axes) - 1)
         return _svg(fig, f"{eff}: outputs and influence over time", f"bbs{k}")
 
 
@@ -335,8 +522,10 @@ def _seed_figure(sc: Mapping[str, Any], colors: Mapping[str, str], k: int) -> st
 
         handles = [Line2D([], [], ls="", marker=m, color="#444", label=p)
                    for p, m in _SEED_MARKERS.items()]  # fmt: skip
-        axes[-1].legend(handles=handles, loc="upper left", bbox_to_anchor=(1.03, 1.0),
-                        title="live-set rule", title_fontsize=8.5)  # fmt: skip
+        _plain_legend(axes[-1], 1.03, handles=handles, title="live-set rule",
+                      title_fontsize=8.5)
+        for i, ax in enumerate(axes):
+            _plain_axes(ax, ylabels=i == 0)
         return _svg(fig, "weight share against vote rate", f"bbs{k}")
 
 

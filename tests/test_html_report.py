@@ -4,6 +4,7 @@ analyses; the sweep page from plain rows."""
 
 from __future__ import annotations
 
+import html
 import json
 import math
 import re
@@ -155,6 +156,64 @@ def test_decimate_keeps_the_envelope() -> None:
     assert len(d.t_s) <= 2000 and np.all(np.diff(d.t_s) > 0)
     assert d.value.max() == 9.0 and d.value.min() == v.min()
     assert d.t_s[0] == t[0] and d.t_s[-1] == t[-1]
+
+
+def _svg_texts(svg: str) -> list[tuple[str, float, float]]:
+    return sorted((html.unescape(t), round(float(x), 1), round(float(y), 1)) for x, y, t in
+                  re.findall(r'<text [^>]*x="([-\d.]+)" y="([-\d.]+)"[^>]*>([^<]*)</text>', svg))
+
+
+@pytest.mark.parametrize("scale", ["linear", "log", "log, mathtext"])
+def test_plain_axes_and_legends_draw_what_matplotlib_would(scale: str) -> None:
+    """The page's ticks, axis labels and legends are plain artists (the axes' own cost a
+    third of the drawing): the same texts at the same places (a tenth of a pixel) as the
+    axes and legend of matplotlib draw them, tick lines and grid lines included."""
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import PercentFormatter
+
+    from analyzers import html as page
+
+    def draw(plain: bool) -> str:
+        with page._style("t"):
+            fig = page._figure(8.0, 4.0)
+            top, low = fig.subplots(2, 1, sharex=True)
+            x = np.linspace(0.3, 80.0, 50)
+            top.plot(x, np.sin(x) - 0.4, label="a line")  # negative ticks: a Unicode minus
+            top.broken_barh([(10.0, 5.0)], (0, 1), transform=top.get_xaxis_transform(),
+                            color="#4e79a7", alpha=0.3, lw=0, label="a span")  # fmt: skip
+            top.set_ylabel("value (m/s)")
+            if scale != "linear":
+                top.set_xscale("log")
+            if scale == "log":
+                page._log_ticks(top, [0.3, 80.0])  # the page's: plain labels
+            # else the log axis's own mathtext labels, which _plain_axes leaves to the axis
+            low.stackplot(x, [np.full(50, 0.25), np.full(50, 0.75)], labels=["b", "c"], lw=0)
+            low.set_ylim(0, 1)
+            low.yaxis.set_major_formatter(PercentFormatter(1.0))
+            low.set_xlabel("time (s)")
+            low.set_ylabel("share")
+            marks = [Line2D([], [], ls="", marker="v", color="#444", label="marks")]
+            if plain:
+                page._plain_legend(top, 1.01)
+                page._plain_legend(low, 1.01, title="behavior", title_fontsize=8.5)
+                page._plain_legend(low, 1.03, handles=marks, title="a wider title")
+                page._plain_axes(top, xlabels=False)
+                page._plain_axes(low, grid=False)
+            else:
+                top.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0))
+                leg = low.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), title="behavior",
+                                 title_fontsize=8.5)
+                low.add_artist(leg)
+                low.legend(handles=marks, loc="upper left", bbox_to_anchor=(1.03, 1.0),
+                           title="a wider title")  # fmt: skip
+                low.grid(False)
+            return page._svg(fig, "test", "t")
+
+    plain, axes = draw(True), draw(False)
+    texts = _svg_texts(axes)
+    assert any("\u2212" in t for t, _, _ in texts)  # the axis's own formatter
+    assert len(texts) > 15 and _svg_texts(plain) == texts
+    assert plain.count("<use ") == axes.count("<use ")  # tick marks
 
 
 def test_a_log_without_world_or_mission(tmp_path: Path) -> None:
