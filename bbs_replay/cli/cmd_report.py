@@ -110,6 +110,11 @@ def report_cmd(
     if fmt == "json":
         dump_json(rep, output)
     elif fmt == "html":
+        import gc
+
+        # what the process holds now lives until it exits: matplotlib's import and drawing
+        # (a hundred thousand new objects) need not have the collector walk it again
+        gc.freeze()
         from analyzers.html import report_html
 
         emit_text(report_html(data, log), output)
