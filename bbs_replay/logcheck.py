@@ -91,7 +91,7 @@ def check_log(
         bad = (life <= 0) | (life > MAX_NS)
         add("vote_lifetime", bad.sum(), f"{where(_first(bad))}: lifetime_ns {life[_first(bad)]}")
         if seq.size > 1:
-            bad = np.diff(seq) <= 0
+            bad = seq[1:] <= seq[:-1]  # (not np.diff: no int64 temporary of the column's size)
             i = _first(bad) + 1
             add("vote_seq", bad.sum(),
                 f"{where(i)}: seq {int(seq[i])} after seq {int(seq[i - 1])}")  # fmt: skip

@@ -10,12 +10,27 @@
    simulation (``bbs_replay.sim``) when it is there, and the synthetic agent in any case.
 
     python benchmarks/bench_reader.py [--messages N] [--log PATH] [--repeats K]
+
+3. ``--rounds R [--baseline DIR]`` (issue 17): cold ``load()``s in fresh processes, this tree
+   and (with ``--baseline``, a checkout of another commit, e.g. ``git archive main | tar -x
+   -C DIR``) the baseline alternately, R rounds: the medians of the load time, messages/s and
+   peak memory (RSS above the imports, against the bytes of the frames returned, target <=
+   3x), and the ratio to one ``iter_decoded_messages`` pass over the same file in the same
+   run (target >= 40x), and each figure's ratio to the baseline's.
+4. ``--commands LOG [--baseline DIR]``: the peak RSS of ``load()``, ``bbs replay`` and ``bbs
+   report`` on LOG (a boat log, e.g. ``bbs record --duration 600``), each a fresh process,
+   median of ``--rounds``; targets: replay and report <= 1.5x load()'s peak.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
 import random
+import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -60,13 +75,18 @@ def write_big_log(path: Path, n_messages: int) -> int:
 
 
 def time_reader(path: Path) -> tuple[float, float, int]:
-    from mcap.reader import make_reader
-    from mcap_protobuf.decoder import DecoderFactory
-
     t0 = time.perf_counter()
     log = load(path)
     t_load = time.perf_counter() - t0
     n = log.votes.height + log.outputs.height
+    return t_load, time_mcap(path, n), n
+
+
+def time_mcap(path: Path, n: int | None = None) -> float:
+    """One pass of mcap's ``iter_decoded_messages`` over the votes and outputs of ``path``."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
     t0 = time.perf_counter()
     count = 0
     with open(path, "rb") as f:
@@ -76,8 +96,8 @@ def time_reader(path: Path) -> tuple[float, float, int]:
                 count += 1
                 _ = msg.value
     t_mcap = time.perf_counter() - t0
-    assert count == n, (count, n)
-    return t_load, t_mcap, n
+    assert n is None or count == n, (count, n)
+    return t_mcap
 
 
 class _Null(BaseSink):
@@ -130,12 +150,134 @@ def recording_share(repeats: int, tmp: Path) -> list[tuple[str, float, float, in
     return rows
 
 
+def _tree() -> str:
+    import recorders
+
+    return str(Path(recorders.__file__).resolve().parent.parent)
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def _peak_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # KB on Linux
+
+
+def cold_load(path: Path) -> dict[str, Any]:
+    """One cold ``load()`` in this (fresh) process: its time, rows, the frames' bytes and
+    the peak RSS above the imports."""
+    import numpy  # noqa: F401
+    import polars  # noqa: F401
+
+    before = _rss_mb()
+    t0 = time.perf_counter()
+    log = load(path)
+    dt = time.perf_counter() - t0
+    frames = log.votes.estimated_size() + log.outputs.estimated_size()
+    return {"tree": _tree(), "s": dt,
+            "n": log.votes.height + log.outputs.height, "frames_mb": frames / 1e6,
+            "peak_mb": _peak_mb() - before, "total_peak_mb": _peak_mb()}  # fmt: skip
+
+
+def _child(root: Path, args: list[str]) -> dict[str, Any]:
+    here = Path(__file__).resolve()
+    cmd = [sys.executable, str(here), *args]
+    out = subprocess.run(cmd, cwd=root, env={**os.environ, "PYTHONPATH": str(root)},
+                         capture_output=True, text=True, check=True)  # fmt: skip
+    return dict(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def _sides(baseline: Path | None) -> dict[str, Path]:
+    here = Path(__file__).resolve().parent.parent
+    return {"this tree": here} if baseline is None else {
+        "baseline": baseline.resolve(), "this tree": here}  # fmt: skip
+
+
+def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
+    sides = _sides(baseline)
+    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in sides}
+    for _ in range(n_rounds):
+        for name, root in sides.items():
+            runs[name].append(_child(root, ["--cold-load", str(path)]))
+    t_mcap = time_mcap(path)
+    med: dict[str, dict[str, float]] = {}
+    for name, rs in runs.items():
+        m = med[name] = {k: statistics.median(r[k] for r in rs) for k in ("s", "peak_mb")}
+        m["frames_mb"] = rs[0]["frames_mb"]
+        n = rs[0]["n"]
+        m["rate"] = n / m["s"]
+        m["vs_mcap"] = t_mcap / m["s"]
+        m["mem"] = m["peak_mb"] / m["frames_mb"]
+        times = ", ".join(f"{r['s']:.3f}" for r in rs)
+        peaks = ", ".join(f"{r['peak_mb']:.0f}" for r in rs)
+        print(f"{name} ({sides[name]}), medians of {n_rounds} cold load()s:")
+        print(f"  load(): {m['s']:.3f} s ({times}): {m['rate'] / 1e6:.2f}M msg/s (target >= 4M), "
+              f"{m['vs_mcap']:.1f}x iter_decoded_messages (target >= 40x)")  # fmt: skip
+        print(f"  peak RSS above the imports: {m['peak_mb']:.0f} MB ({peaks}) for "
+              f"{m['frames_mb']:.0f} MB of frames: {m['mem']:.2f}x (target <= 3x)")  # fmt: skip
+    print(f"mcap iter_decoded_messages, same file, same run: {t_mcap:.2f} s "
+          f"({runs['this tree'][0]['n'] / t_mcap / 1e3:.0f}k msg/s)")  # fmt: skip
+    if baseline is not None:
+        b, h = med["baseline"], med["this tree"]
+        print(f"ratio to the baseline: load() {b['s'] / h['s']:.2f}x faster, peak memory "
+              f"{h['peak_mb'] / b['peak_mb']:.2f}x")  # fmt: skip
+
+
+def command_peak(kind: str, log: str) -> dict[str, Any]:
+    """The peak RSS of one command in this (fresh) process: ``load`` or a ``bbs`` command."""
+    if kind == "load":
+        load(log)
+    else:
+        from bbs_replay.cli import main as cli
+
+        with contextlib.suppress(SystemExit):
+            cli([kind, log], standalone_mode=False)
+    return {"tree": _tree(), "total_peak_mb": _peak_mb()}
+
+
+def commands(log: Path, n_rounds: int, baseline: Path | None) -> None:
+    sides = _sides(baseline)
+    size = log.stat().st_size / 1e6
+    print(f"{log}: {size:.1f} MB; peak RSS of the whole process, medians of {n_rounds}")
+    for name, root in sides.items():
+        peaks: dict[str, list[float]] = {"load": [], "replay": [], "report": []}
+        for _ in range(n_rounds):
+            for kind in peaks:
+                r = _child(root, ["--command-peak", kind, str(log)])
+                peaks[kind].append(r["total_peak_mb"])
+        med = {k: statistics.median(v) for k, v in peaks.items()}
+        print(f"{name} ({root}):")
+        for kind, v in peaks.items():
+            ratio = med[kind] / med["load"]
+            extra = "" if kind == "load" else f", {ratio:.2f}x load()'s (target <= 1.5x)"
+            print(f"  {kind:>6}: {med[kind]:.0f} MB ({', '.join(f'{x:.0f}' for x in v)}){extra}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--messages", type=int, default=1_200_000)
     ap.add_argument("--log", type=Path, default=None, help="reuse/keep the big log here")
     ap.add_argument("--repeats", type=int, default=9)
+    ap.add_argument("--rounds", type=int, default=0, help="cold load()s in fresh processes")
+    ap.add_argument("--baseline", type=Path, default=None, help="another checkout to compare")
+    ap.add_argument("--commands", type=Path, default=None, help="peak RSS of load, replay, "
+                    "report on this log")  # fmt: skip
+    ap.add_argument("--cold-load", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--command-peak", nargs=2, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.cold_load is not None:
+        print(json.dumps(cold_load(args.cold_load)))
+        return
+    if args.command_peak is not None:
+        print(json.dumps(command_peak(*args.command_peak)))
+        return
+    if args.commands is not None:
+        commands(args.commands, max(1, args.rounds), args.baseline)
+        return
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         path = args.log or tmp / "big.mcap"
@@ -145,6 +287,9 @@ def main() -> None:
             dt = time.perf_counter() - t0
             print(f"wrote {n:,} messages to {path} ({path.stat().st_size / 1e6:.1f} MB) "
                   f"in {dt:.2f} s: {n / dt / 1e3:.0f}k msg/s through McapRecorder")  # fmt: skip
+        if args.rounds:
+            rounds(path, args.rounds, args.baseline)
+            return
         t_load, t_mcap, n = time_reader(path)
         print(f"load() votes+outputs: {n:,} messages in {t_load:.3f} s "
               f"({n / t_load / 1e6:.2f}M msg/s)")  # fmt: skip

@@ -333,6 +333,10 @@ def _check_data_crc(s: Scan, at: int) -> None:
         return
     with memoryview(d) as view, view[:at] as section:  # no copy of the file
         holds = zlib.crc32(section) == crc
+    if isinstance(d, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
+        # the whole data section was read: let its pages go (see _release)
+        with contextlib.suppress(OSError, ValueError):
+            d.madvise(mmap.MADV_DONTNEED, 0, at // mmap.PAGESIZE * mmap.PAGESIZE)
     if holds and not s.damage:
         s.verified = True
     elif not holds:
@@ -829,7 +833,32 @@ def _walk_into(
         times.setdefault(cid, []).append(np.asarray(tfound[cid], dtype=np.uint64))
 
 
+def _release(s: Scan, group: list[ChunkRef]) -> None:
+    """Drop the pages of ``group``'s compressed chunks (and their message indexes, which
+    follow them) from this process's memory: a batch's columns are built, its file bytes
+    are not read again (a later read faults them in again from the page cache). Why: the
+    mapped file counts in the resident set, as much again as the compressed file, which was
+    the largest share of ``load()``'s peak above the frames after the columns."""
+    if not isinstance(s.data, mmap.mmap) or not group or not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    lo = group[0].offset // mmap.PAGESIZE * mmap.PAGESIZE
+    hi = group[-1].offset + group[-1].length
+    for ioff in (group[-1].message_index or {}).values():
+        hi = max(hi, ioff)  # the indexes' records are short: their last page stays
+    hi = hi // mmap.PAGESIZE * mmap.PAGESIZE
+    if hi > lo:
+        with contextlib.suppress(OSError, ValueError):
+            s.data.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
+
+
 def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
+    try:
+        return _batch_of(s, group, channels)
+    finally:
+        _release(s, group)
+
+
+def _batch_of(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
     fast = _batch_parallel(s, group, channels)
     if fast is not None:
         return fast

@@ -17,6 +17,7 @@ complete chunk is read, ``recovered`` is set and ``recovery_note`` says how much
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +27,6 @@ import numpy as np
 import polars as pl
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.descriptor_pool import DescriptorPool
-from mcap.opcode import Opcode
 from mcap_protobuf.decoder import DecoderFactory
 
 from bbs_replay.errors import LogError
@@ -42,14 +42,10 @@ from bbs_replay.runlog import (
 )
 from bbs_replay.worlds import WorldCodec, world_of
 
-from . import wire
+from . import wire, wirekernel
 from .mcapio import (
-    MESSAGE_CHANNEL_AT,
     MESSAGE_DATA_AT,
-    MESSAGE_FIXED_BODY,
     MESSAGE_LENGTH_AT,
-    MESSAGE_LOG_TIME_AT,
-    MESSAGE_PUBLISH_TIME_AT,
     RECORD_HEADER_SIZE,
 )
 from .mcapscan import Batch, Scan, corrupt_as_log_error, iter_batches, message_at, scan
@@ -151,26 +147,6 @@ def scan_problems(s: Scan) -> list[Problem]:
     return merge(out)
 
 
-@dataclass
-class _Hdr:
-    """The record headers of one batch's messages of some channels, in file order."""
-
-    off: np.ndarray
-    cid: np.ndarray
-    start: np.ndarray
-    end: np.ndarray
-    views: wire.Views
-
-    def log(self, rows: np.ndarray | None = None) -> np.ndarray:
-        """The records' log times, for ``rows`` (all with ``None``)."""
-        off = self.off if rows is None else self.off[rows]
-        return np.asarray(self.views.u64[off + MESSAGE_LOG_TIME_AT].view(np.int64))
-
-    def pub(self, rows: np.ndarray | None = None) -> np.ndarray:
-        off = self.off if rows is None else self.off[rows]
-        return np.asarray(self.views.u64[off + MESSAGE_PUBLISH_TIME_AT].view(np.int64))
-
-
 class _Loader:
     def __init__(self, s: Scan, config: RunConfig, bulk: bool) -> None:
         self.s, self.config, self.bulk = s, config, bulk
@@ -193,8 +169,15 @@ class _Loader:
                 self.other_ch[cid] = t
         behaviors = {b for _, b in self.vote_ch.values()} | set(config.behavior_names())
         self.winner_names = sorted(behaviors)
-        self.votes: list[dict[str, Any]] = []
-        self.outputs: list[dict[str, Any]] = []
+        self.vote_table = _Table(
+            [n for n, t in _VOTE_SLOTS if t != wirekernel.T_STR], ["effector", "behavior"],
+            self._count(self.vote_ch),
+        )
+        self.output_table = _Table(
+            [n for n, t in _OUTPUT_SLOTS if t != wirekernel.T_STR], ["effector", "winner"],
+            self._count(self.out_ch),
+        )
+        self._plans: dict[str, _Plan] = {}
         self.others: dict[int, list[tuple[int, bytes]]] = {c: [] for c in self.other_ch}
         self.messages = 0
         self.generic_rows = 0
@@ -212,6 +195,14 @@ class _Loader:
         self.used: dict[str, set[int]] = {"vote_effector": set(), "vote_behavior": set(),
                                           "output_effector": set()}  # name codes, for checks
         self._mode_names: dict[int, dict[int, str]] = {}
+
+    def _count(self, chans: Mapping[int, Any]) -> int:
+        """How many messages the summary's statistics count on ``chans`` (0 without them)."""
+        st = self.s.statistics
+        if st is None or self.s.walked:
+            return 0
+        counts = st.channel_message_counts or {}
+        return sum(int(counts.get(c, 0)) for c in chans)
 
     def problem(self, check: str, count: int, example: str) -> None:
         if count:
@@ -284,22 +275,32 @@ class _Loader:
     def run(self) -> RunLog:
         s = self.s
         wanted = set(self.vote_ch) | set(self.out_ch) | set(self.other_ch)
-        count_all = s.truncated
-        for batch in iter_batches(s, None if count_all else wanted):
-            if count_all:
-                self.messages += sum(len(o) for o in batch.offsets.values())
-            self._votes(batch)
-            self._outputs(batch)
-            for cid in self.other_ch:
-                offs = batch.offsets.get(cid)
-                if offs is None:
-                    continue
-                raw = batch.raw
-                for off in offs.tolist():
-                    self.others[cid].append(message_at(raw, off))
+        batches = iter_batches(s, None if s.truncated else wanted)
+        # one batch at a time: the last one is let go before the next is decompressed (a
+        # loop variable would hold it, and its buffer, while the generator builds the next)
+        while self._take(next(batches, None)):
+            pass
         return self._result()
 
-    def _headers(self, batch: Batch, chans: Mapping[int, Any]) -> _Hdr | None:
+    def _take(self, batch: Batch | None) -> bool:
+        if batch is None:
+            return False
+        if self.s.truncated:
+            self.messages += sum(len(o) for o in batch.offsets.values())
+        self._votes(batch)
+        self._outputs(batch)
+        for cid in self.other_ch:
+            offs = batch.offsets.get(cid)
+            if offs is None:
+                continue
+            raw = batch.raw
+            for off in offs.tolist():
+                self.others[cid].append(message_at(raw, off))
+        return True
+
+    def _rows(self, batch: Batch, chans: Mapping[int, Any]) -> tuple[np.ndarray, np.ndarray]:
+        """The record offsets and channels of one batch's messages of ``chans``, in file
+        order."""
         offs, cids = [], []
         for c in chans:
             o = batch.offsets.get(c)
@@ -307,135 +308,126 @@ class _Loader:
                 offs.append(o)
                 cids.append(np.full(o.size, c, dtype=np.int64))
         if not offs:
-            return None
+            return np.zeros(0, np.int64), np.zeros(0, np.int64)
+        if len(offs) == 1:
+            return offs[0], cids[0]
         off: np.ndarray = np.concatenate(offs)
         cid: np.ndarray = np.concatenate(cids)
-        order = np.argsort(off, kind="stable")
-        off, cid = off[order], cid[order]
-        v = wire.Views.of(batch.buf)
-        n = len(batch.raw) - 16
-        opcode = v.u8[np.minimum(off, v.n - 1)]
-        length = v.u64[np.minimum(off + MESSAGE_LENGTH_AT, v.n - 8)]
-        chan = (v.u32[np.minimum(off + MESSAGE_CHANNEL_AT, v.n - 4)] & np.uint32(0xFFFF)).astype(
-            np.int64
+        if (np.diff(off) < 0).any():
+            order = np.argsort(off, kind="stable")
+            off, cid = off[order], cid[order]
+        return off, cid
+
+    def _plan(self, kind: str) -> _Plan:
+        """The compiled decoder's tables for votes or outputs (once per load)."""
+        plan = self._plans.get(kind)
+        if plan is not None:
+            return plan
+        if kind == "vote":
+            chans: Mapping[int, Any] = self.vote_ch
+            slots = _VOTE_SLOTS
+
+            def names_of(c: int, name: str) -> list[str]:
+                e, b = self.vote_ch[c]
+                return [e] if name == "effector" else [b]
+        else:
+            chans = self.out_ch
+            slots = _OUTPUT_SLOTS
+
+            def names_of(c: int, name: str) -> list[str]:
+                return [self.out_ch[c]] if name == "effector" else self.winner_names
+
+        field_names = [n for n, _ in slots if n]
+        top = max(chans, default=0) + 1
+        chan_k = np.full(top, -1, dtype=np.int64)
+        specs: list[np.ndarray] = []
+        cands: list[np.ndarray] = []
+        centry: list[tuple[int, int]] = []
+        cbytes = bytearray()
+        for c in sorted(chans):
+            desc = self.descriptor(c) if self.bulk else None
+            kinds = wire.field_kinds(desc, field_names) if desc is not None else None
+            spec = np.zeros((len(slots), 3), dtype=np.int64)
+            cand = np.zeros((len(slots), 2), dtype=np.int64)
+            usable = kinds is not None
+            for j, (name, tgt) in enumerate(slots):
+                if kinds is None or name not in kinds:
+                    continue
+                num, wt, kname = kinds[name]
+                code = _KIND_CODES[kname]
+                if (tgt == wirekernel.T_STR) != (code == wirekernel.BYTES) or (
+                    tgt in (wirekernel.T_I64, wirekernel.T_BOOL)
+                    and code in (wirekernel.F64, wirekernel.F32)
+                ):
+                    usable = False  # a field declared as another kind: the generic decoder
+                    break
+                spec[j] = (num, wt, code)
+            if not usable:
+                continue
+            for j, (name, tgt) in enumerate(slots):
+                if tgt != wirekernel.T_STR:
+                    continue
+                cand[j] = (len(centry), 0)
+                for text in names_of(c, name):
+                    raw = text.encode()
+                    centry.append((len(cbytes), len(raw)))
+                    cbytes += raw
+                    cand[j, 1] += 1
+            chan_k[c] = len(specs)
+            specs.append(spec)
+            cands.append(cand)
+        k = max(1, len(specs))
+        spec_all = np.stack(specs) if specs else np.zeros((k, len(slots), 3), np.int64)
+        slot_of = np.full((k, 64), -1, dtype=np.int64)
+        for r in range(len(specs)):
+            for j in range(len(slots)):
+                num = int(spec_all[r, j, 0])
+                if 0 < num < 64:
+                    slot_of[r, num] = j
+        plan = _Plan(
+            chan_k=chan_k,
+            spec=spec_all,
+            slot_of=slot_of,
+            tgt=np.array([t for _, t in slots], dtype=np.int64),
+            cand=np.stack(cands) if cands else np.zeros((k, len(slots), 2), np.int64),
+            centry=np.array(centry, dtype=np.int64).reshape(-1, 2),
+            cbytes=np.frombuffer(bytes(cbytes) + b"\0", dtype=np.uint8),
         )
-        if (
-            (opcode != Opcode.MESSAGE).any()
-            or (length >= np.uint64(1 << 56)).any()
-            or (chan != cid).any()
-        ):
+        self._plans[kind] = plan
+        return plan
+
+    def _bulk(
+        self, batch: Batch, kind: str, off: np.ndarray, cid: np.ndarray, table: _Table
+    ) -> tuple[int, dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+        """Decode one batch's rows into ``table`` (the compiled pass): the first row's
+        index in the table, the string columns' matched names (per batch), the ``bad``
+        mask (rows for the generic decoder) and the records' log and publish times."""
+        plan = self._plan(kind)
+        m = off.size
+        at = table.reserve(m)
+        slots = _VOTE_SLOTS if kind == "vote" else _OUTPUT_SLOTS
+        strs = [n for n, t in slots if t == wirekernel.T_STR]
+        orow = np.array([strs.index(n) if t == wirekernel.T_STR else table.numeric[n]
+                         for n, t in slots], dtype=np.int64)  # fmt: skip
+        sidx = np.full((len(strs), m), -1, dtype=np.int64)  # bad rows: none
+        log_t = np.empty(m, dtype=np.int64)
+        pub_t = np.empty(m, dtype=np.int64)
+        bad = np.zeros(m, dtype=bool)
+        failed = wirekernel.decode_rows(
+            batch.buf, len(batch.raw) - 16, off, cid, plan.chan_k, plan.spec, plan.slot_of,
+            plan.tgt, orow, plan.cand, plan.centry, plan.cbytes, table.block, at, sidx, log_t,
+            pub_t, bad,
+        )  # fmt: skip
+        if failed >= 0:
             raise LogError(f"{self.s.path}: corrupt MCAP: a message index points at no message")
-        length = length.astype(np.int64)
-        end = off + RECORD_HEADER_SIZE + length
-        if (end > n).any() or (length < MESSAGE_FIXED_BODY).any():
-            raise LogError(f"{self.s.path}: corrupt MCAP: a message index points at no message")
-        return _Hdr(off=off, cid=cid, start=off + MESSAGE_DATA_AT, end=end, views=v)
+        return at, dict(zip(strs, sidx, strict=True)), bad, log_t, pub_t
 
-    def _decode(
-        self, batch: Batch, h: _Hdr, names: list[str]
-    ) -> tuple[dict[str, wire.Column], np.ndarray, list[tuple[int, np.ndarray, dict[str, str]]]]:
-        """Vectorized decode of all rows. Returns the columns, the ``bad`` mask (rows left
-        for the generic decoder) and, per template match, ``(channel, rows, strings)``: the
-        string fields those rows hold (absent ones are not listed)."""
-        v: wire.Views = h.views
-        n = h.off.size
-        cols: dict[str, wire.Column] | None = None
-        col_kinds: dict[str, tuple[int, int, str]] | None = None
-        bad = np.ones(n, dtype=bool)
-        consts: list[tuple[int, np.ndarray, dict[str, str]]] = []
-        by_schema: dict[int, list[int]] = {}
-        for c in np.unique(h.cid).tolist():
-            by_schema.setdefault(self.s.channels[c].schema_id, []).append(c)
-        for _sid, cids in by_schema.items():
-            desc = self.descriptor(cids[0])
-            kinds = wire.field_kinds(desc, names) if (desc is not None and self.bulk) else None
-            if kinds is None:
-                continue
-            if cols is None:
-                cols, col_kinds = wire.new_columns(n, kinds), kinds
-            elif {k: x[2] for k, x in kinds.items()} != {
-                k: x[2] for k, x in (col_kinds or {}).items()
-            }:
-                continue  # a second, differently typed schema: generic decoder
-            for c in cids:
-                rows = np.flatnonzero(h.cid == c)
-                todo = np.ones(rows.size, dtype=bool)
-                sizes = h.end[rows] - h.start[rows]
-                tried: set[int] = set()
-                for _ in range(8):  # a few layouts per channel (e.g. with/without a winner)
-                    left = np.flatnonzero(todo & ~np.isin(sizes, list(tried)))
-                    if left.size == 0:
-                        break
-                    first = int(rows[left[0]])
-                    data = bytes(batch.raw[h.start[first] : h.end[first]])
-                    tried.add(len(data))
-                    template = wire.template_of(data)
-                    if template is None:
-                        continue
-                    same = np.flatnonzero(todo & (sizes == len(data)))
-                    ok, strings = wire.decode_template(
-                        v, h.start[rows[same]], kinds, template, data, cols, rows[same]
-                    )
-                    sel = rows[same[ok]]
-                    bad[sel] = False
-                    todo[same[ok]] = False
-                    try:
-                        text = {k: b.decode() for k, b in strings.items()}
-                    except UnicodeDecodeError:
-                        bad[sel] = True
-                        continue
-                    consts.append((c, sel, text))
-                rest = rows[todo]
-                if rest.size:
-                    part, pbad = wire.decode_flat(v, h.start[rest], h.end[rest], kinds)
-                    self._merge(cols, part, names, n, rest, None)
-                    bad[rest] = pbad
-        if cols is None:
-            cols = {}
-        for name in names:
-            if name not in cols:
-                cols[name] = _empty_column(n, None)
-        return cols, bad, consts
-
-    @staticmethod
-    def _merge(
-        cols: dict[str, wire.Column],
-        part: dict[str, wire.Column],
-        names: list[str],
-        n: int,
-        rows: np.ndarray,
-        pick: np.ndarray | None,
-    ) -> None:
-        """Copy ``part`` (optionally only its rows ``pick``) into ``cols`` at ``rows``."""
-        for name in names:
-            got = part.get(name)
-            col = cols.get(name)
-            if col is None:
-                col = cols[name] = _empty_column(n, got)
-            if got is None:
-                continue
-            vals = got.values if pick is None else got.values[pick]
-            if col.values.dtype != vals.dtype:
-                col.values = col.values.astype(np.float64)
-            col.values[rows] = vals
-            col.present[rows] = got.present if pick is None else got.present[pick]
-            if got.length is not None:
-                if col.length is None:
-                    col.length = np.zeros(n, dtype=np.int64)
-                col.length[rows] = got.length if pick is None else got.length[pick]
-
-    def _name_ok(
-        self, v: wire.Views, col: wire.Column, cid: np.ndarray, expected: Mapping[int, str]
-    ) -> np.ndarray:
-        """Rows whose string field is absent/empty or equals the topic's name."""
-        assert col.length is not None
-        ok = ~col.present | (col.length == 0)
-        for c, name in expected.items():
-            rows = np.flatnonzero((cid == c) & ~ok)
-            if rows.size:
-                eq = wire.bytes_equal(v, col.values[rows], col.length[rows], name.encode())
-                ok[rows[eq]] = True
-        return np.asarray(ok)
+    def _generic(self, batch: Batch, c: int, off: int) -> Any:
+        """The message of the record at ``off``, by the generic decoder."""
+        (length,) = struct.unpack_from("<Q", batch.raw, off + MESSAGE_LENGTH_AT)
+        return self.decoder(c)(
+            bytes(batch.raw[off + MESSAGE_DATA_AT : off + RECORD_HEADER_SIZE + length])
+        )
 
     def _times(
         self, what: str, own: np.ndarray, log_t: np.ndarray, cast: np.ndarray | None,
@@ -452,40 +444,22 @@ class _Loader:
                          f"{int(own[i])} ns, log_time {int(log_t[i])}")  # fmt: skip
 
     def _votes(self, batch: Batch) -> None:
-        h = self._headers(batch, self.vote_ch)
-        if h is None:
+        off, cid = self._rows(batch, self.vote_ch)
+        if not off.size:
             return
-        v, cid = h.views, h.cid
-        cols, bad, consts = self._decode(batch, h, _VOTE_FIELDS)
+        t = self.vote_table
+        at, _strings, bad, log_t, pub_t = self._bulk(batch, "vote", off, cid, t)
+        rows = slice(at, at + off.size)
+        value = t.col("value", rows).view(np.float64)
+        prio = t.col("priority", rows).view(np.float64)
+        life = t.col("lifetime_ns", rows).view(np.int64)
+        seq = t.col("seq", rows).view(np.int64)
+        arr = t.col("arrival_ns", rows).view(np.int64)
+        cast = t.col("cast_ns", rows).view(np.int64)
+        eff_names, beh_names = t.col("effector", rows), t.col("behavior", rows)
         en, bn = self.names["effector"], self.names["behavior"]
-        lut_e = {c: en.code(e) for c, (e, _) in self.vote_ch.items()}
-        lut_b = {c: bn.code(b) for c, (_, b) in self.vote_ch.items()}
-        eff_names = _lut(cid, lut_e)
-        beh_names = _lut(cid, lut_b)
-        known = np.zeros(cid.size, dtype=bool)
-        for c, rows, text in consts:
-            e, b = (
-                text.get("effector") or self.vote_ch[c][0],
-                text.get("behavior") or self.vote_ch[c][1],
-            )
-            if (e, b) != self.vote_ch[c]:
-                self.problem("topic_name", rows.size, f"{self.s.channels[c].topic}: a vote of "
-                             f"{b!r} on {e!r}")  # fmt: skip
-            eff_names[rows] = en.code(e)
-            beh_names[rows] = bn.code(b)
-            known[rows] = True
-        rest = ~known & ~bad
-        vote_e = {c: e for c, (e, _) in self.vote_ch.items()}
-        vote_b = {c: b for c, (_, b) in self.vote_ch.items()}
-        bad |= rest & ~self._name_ok(v, cols["behavior"], cid, vote_b)
-        bad |= rest & ~self._name_ok(v, cols["effector"], cid, vote_e)
-        value = cols["value"].values.astype(np.float64)
-        prio = cols["priority"].values.astype(np.float64)
-        life = cols["lifetime_ns"].values.astype(np.int64)
-        seq = cols["seq"].values.astype(np.int64)
-        arr = cols["arrival_ns"].values.astype(np.int64)
-        cast = cols["cast_ns"].values.astype(np.int64)
-        log_t, pub_t = h.log(), h.pub()
+        eff_names[:] = _lut(cid, {c: en.code(e) for c, (e, _) in self.vote_ch.items()})
+        beh_names[:] = _lut(cid, {c: bn.code(b) for c, (_, b) in self.vote_ch.items()})
         zero = arr == 0
         arr[zero] = log_t[zero]
         zero = cast == 0
@@ -494,7 +468,7 @@ class _Loader:
         self.generic_rows += int(bad.sum())
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
-            msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
+            msg = self._generic(batch, c, int(off[i]))
             value[i], prio[i] = msg.value, msg.priority
             life[i], seq[i] = msg.lifetime_ns, msg.seq
             lt, pt = int(log_t[i]), int(pub_t[i])
@@ -514,58 +488,40 @@ class _Loader:
                              f"{msg.behavior!r} on {msg.effector!r}")  # fmt: skip
         self.used["vote_effector"] |= _used(eff_names)
         self.used["vote_behavior"] |= _used(beh_names)
-        self.votes.append({
-            "effector": eff_names, "behavior": beh_names, "arrival_ns": arr, "cast_ns": cast,
-            "value": value, "priority": prio, "lifetime_ns": life, "seq": seq,
-        })  # fmt: skip
 
     def _outputs(self, batch: Batch) -> None:
-        h = self._headers(batch, self.out_ch)
-        if h is None:
+        off, cid = self._rows(batch, self.out_ch)
+        if not off.size:
             return
-        v, cid = h.views, h.cid
-        cols, bad, consts = self._decode(batch, h, _OUTPUT_FIELDS)
-        known = np.zeros(cid.size, dtype=bool)
-        for _c, rows, _text in consts:
-            known[rows] = True
-        bad |= ~known & ~bad & ~self._name_ok(v, cols["effector"], cid, self.out_ch)
-        n = cid.size
-        value = cols["value"].values.astype(np.float64)
-        mode = cols["mode"].values.astype(np.int64)
-        n_live = cols["n_live"].values.astype(np.int64)
-        clamped = cols["clamped"].values.astype(bool)
-        t = cols["t_ns"].values.astype(np.int64)
-        zero = np.flatnonzero(t == 0)
-        log_t = h.log()
-        t[zero] = log_t[zero]
-        self._times("output", t, log_t, None, None, bad, cid)
+        t = self.output_table
+        at, strings, bad, log_t, _pub_t = self._bulk(batch, "output", off, cid, t)
+        n = off.size
+        rows = slice(at, at + n)
+        value = t.col("value", rows).view(np.float64)
+        mode = t.col("mode", rows).view(np.int64)
+        n_live = t.col("n_live", rows).view(np.int64)
+        clamped = t.col("clamped", rows)
+        tt = t.col("t_ns", rows).view(np.int64)
+        zero = np.flatnonzero(tt == 0)
+        tt[zero] = log_t[zero]
+        self._times("output", tt, log_t, None, None, bad, cid)
         en = self.names["out_effector"]
-        eff_names = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
+        eff_names = t.col("effector", rows)
+        eff_names[:] = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
         wn = self.names["winner"]
-        winner = np.full(n, wn.code(None), dtype=np.int64)
-        for _c, crow, text in consts:
-            if text.get("effector"):
-                eff_names[crow] = en.code(text["effector"])
-            winner[crow] = wn.code(text.get("winner") or None)
-        wc = cols["winner"]
-        assert wc.length is not None
-        has = wc.present & (wc.length > 0)
-        rows = np.flatnonzero(has & ~bad & ~known)
-        matched = np.zeros(rows.size, dtype=bool)
-        for name in self.winner_names:
-            eq = wire.bytes_equal(v, wc.values[rows], wc.length[rows], name.encode()) & ~matched
-            winner[rows[eq]] = wn.code(name)
-            matched |= eq
-        bad[rows[~matched]] = True
+        # a matched winner's number in winner_names, -1 for none: its code (last: None)
+        wlut = np.array([wn.code(x) for x in self.winner_names] + [wn.code(None)], np.int64)
+        winner = t.col("winner", rows)
+        winner[:] = wlut[strings["winner"]]
         self.generic_rows += int(bad.sum())
         for i in np.flatnonzero(bad).tolist():
             c = int(cid[i])
-            msg = self.decoder(c)(bytes(batch.raw[h.start[i] : h.end[i]]))
+            msg = self._generic(batch, c, int(off[i]))
             value[i], mode[i], n_live[i], clamped[i] = msg.value, msg.mode, msg.n_live, msg.clamped
             lt = int(log_t[i])
-            t[i] = msg.t_ns or lt
-            if t[i] != lt:
-                self.problem("arrival_log_time", 1, f"{self.s.channels[c].topic}: t_ns {t[i]}, "
+            tt[i] = msg.t_ns or lt
+            if tt[i] != lt:
+                self.problem("arrival_log_time", 1, f"{self.s.channels[c].topic}: t_ns {tt[i]}, "
                              f"log_time {lt}")  # fmt: skip
             if msg.effector and msg.effector != self.out_ch[c]:
                 self.problem("topic_name", 1, f"{self.s.channels[c].topic}: an output of "
@@ -575,39 +531,36 @@ class _Loader:
             winner[i] = wn.code(msg.winner or None)
         mn = self.names["mode"]
         chans = np.unique(cid).tolist()
-        if all(self.mode_names(c) == MODE_NAMES for c in chans) and not (
+        if not (all(self.mode_names(c) == MODE_NAMES for c in chans) and not (
             (mode < 0).any() or (mode >= _MODE_COUNT).any()
-        ):
-            modes = mode  # the codes of the known modes are their numbers
-        else:  # by the names each channel's own schema declares
+        )):  # fmt: skip
+            # by the names each channel's own schema declares (else the codes of the known
+            # modes are their numbers)
             modes = np.empty(n, dtype=np.int64)
             for c in chans:
-                rows = np.flatnonzero(cid == c)
+                sel = np.flatnonzero(cid == c)
                 names = self.mode_names(c)
-                nums, inverse = np.unique(mode[rows], return_inverse=True)
+                nums, inverse = np.unique(mode[sel], return_inverse=True)
                 codes = np.array([mn.code(names.get(k, f"MODE_{k}")) for k in nums.tolist()])
-                modes[rows] = codes[inverse]
+                modes[sel] = codes[inverse]
+            mode[:] = modes
         self.used["output_effector"] |= _used(eff_names)
-        self.outputs.append({
-            "effector": eff_names, "t_ns": t, "value": value, "mode": modes,
-            "n_live": n_live, "winner": winner, "clamped": clamped,
-        })  # fmt: skip
 
     # -- frames
     def _result(self) -> RunLog:
         s = self.s
         nm = self.names
         votes = _frame(
-            self.votes, VOTE_SCHEMA, {"effector": nm["effector"], "behavior": nm["behavior"]}
+            self.vote_table, VOTE_SCHEMA, {"effector": nm["effector"], "behavior": nm["behavior"]}
         )
         if not _sorted2(votes, "arrival_ns", "seq"):
             votes = votes.sort(["arrival_ns", "seq"], maintain_order=True)
         outputs = _frame(
-            self.outputs,
+            self.output_table,
             OUTPUT_SCHEMA,
             {"effector": nm["out_effector"], "winner": nm["winner"], "mode": nm["mode"]},
         )
-        if outputs.height and not bool((np.diff(outputs["t_ns"].to_numpy()) >= 0).all()):
+        if not _sorted2(outputs, "t_ns"):
             outputs = outputs.sort("t_ns", maintain_order=True)
         events_rows: dict[str, list[Any]] = {k: [] for k in EVENT_SCHEMA}
         readings: dict[str, pl.DataFrame] = {}
@@ -670,13 +623,73 @@ class _Loader:
         return log
 
 
-def _empty_column(n: int, like: wire.Column | None) -> wire.Column:
-    dtype = like.values.dtype if like is not None else np.float64
-    return wire.Column(
-        np.zeros(n, dtype=dtype),
-        np.zeros(n, dtype=bool),
-        np.zeros(n, dtype=np.int64) if like is None or like.length is not None else None,
-    )
+@dataclass
+class _Plan:
+    """The compiled decoder's tables for one message type (see ``wirekernel.decode_rows``)."""
+
+    chan_k: np.ndarray
+    spec: np.ndarray
+    slot_of: np.ndarray
+    tgt: np.ndarray
+    cand: np.ndarray
+    centry: np.ndarray
+    cbytes: np.ndarray
+
+
+class _Table:
+    """A message type's columns, preallocated (from the summary's message counts when it has
+    them) and written in place batch by batch: no per-batch parts joined at the end. The
+    numeric columns are the rows of one block holding their values' bits (uint64, viewed
+    as float64 or int64); name columns hold codes (uint32)."""
+
+    def __init__(self, numeric: list[str], names: list[str], capacity: int) -> None:
+        self.numeric = {k: i for i, k in enumerate(numeric)}
+        self.block = np.empty((len(numeric), capacity), dtype=np.uint64)
+        self.codes = {k: np.empty(capacity, dtype=np.uint32) for k in names}
+        self.n = 0
+
+    def reserve(self, m: int) -> int:
+        """Room for ``m`` more rows; the first one's index."""
+        need = self.n + m
+        cap = self.block.shape[1]
+        if need > cap:  # more than the summary said (or it said nothing): grow
+            new = max(need, 2 * cap)
+            block = np.empty((self.block.shape[0], new), dtype=np.uint64)
+            block[:, : self.n] = self.block[:, : self.n]
+            self.block = block
+            for k, a in self.codes.items():
+                b = np.empty(new, dtype=a.dtype)
+                b[: self.n] = a[: self.n]
+                self.codes[k] = b
+        at, self.n = self.n, need
+        return at
+
+    def col(self, name: str, rows: slice) -> np.ndarray:
+        if name in self.codes:
+            return self.codes[name][rows]
+        return self.block[self.numeric[name], rows]
+
+
+# the compiled decoder's columns, in order: (field name, what the column holds); a name
+# column's kernel output is the matched name's number (per batch), "" pads to 8 columns
+_VOTE_SLOTS = [
+    ("value", wirekernel.T_F64), ("priority", wirekernel.T_F64),
+    ("lifetime_ns", wirekernel.T_I64), ("seq", wirekernel.T_I64),
+    ("arrival_ns", wirekernel.T_I64), ("cast_ns", wirekernel.T_I64),
+    ("effector", wirekernel.T_STR), ("behavior", wirekernel.T_STR),
+]  # fmt: skip
+_OUTPUT_SLOTS = [
+    ("t_ns", wirekernel.T_I64), ("value", wirekernel.T_F64), ("mode", wirekernel.T_I64),
+    ("n_live", wirekernel.T_I64), ("clamped", wirekernel.T_BOOL),
+    ("effector", wirekernel.T_STR), ("winner", wirekernel.T_STR),
+]  # fmt: skip
+_KIND_CODES = {
+    "f64": wirekernel.F64, "f32": wirekernel.F32, "varint": wirekernel.VARINT,
+    "uvarint": wirekernel.UVARINT, "varint32": wirekernel.VARINT32,
+    "zigzag": wirekernel.ZIGZAG, "u64": wirekernel.U64, "i64": wirekernel.I64,
+    "u32": wirekernel.U32, "i32": wirekernel.I32, "bool": wirekernel.BOOL,
+    "bytes": wirekernel.BYTES,
+}  # fmt: skip
 
 
 class _Names:
@@ -710,28 +723,44 @@ def _lut(cid: np.ndarray, codes: Mapping[int, int]) -> np.ndarray:
 
 
 def _frame(
-    parts: list[dict[str, Any]], schema: dict[str, Any], names: Mapping[str, _Names]
+    table: _Table, schema: dict[str, Any], names: Mapping[str, _Names]
 ) -> pl.DataFrame:
-    if not parts:
+    if not table.n:
         return pl.DataFrame(schema=schema)
     cols: dict[str, pl.Series] = {}
     for name, dtype in schema.items():
-        arrays = [p[name] for p in parts]
-        arr = np.concatenate(arrays) if len(arrays) > 1 else arrays[0]
+        arr = table.col(name, slice(0, table.n))
         if name in names:
             lookup = pl.Series(name, names[name].values, dtype=dtype)
             cols[name] = lookup.gather(pl.Series(arr, dtype=pl.UInt32)).alias(name)
+        elif dtype == pl.Float64:
+            cols[name] = pl.Series(name, arr.view(np.float64))
+        elif dtype == pl.Boolean:
+            cols[name] = pl.Series(name, arr != 0)
         else:
-            cols[name] = pl.Series(name, arr, dtype=dtype)
+            cols[name] = pl.Series(name, arr.view(np.int64))
+        del arr
+        table.codes.pop(name, None)  # a name column's codes are no longer needed
     return pl.DataFrame(cols)
 
 
-def _sorted2(df: pl.DataFrame, a: str, b: str) -> bool:
+def _sorted2(df: pl.DataFrame, a: str, b: str | None = None) -> bool:
+    """Whether ``df`` is sorted by ``a`` (strictly by ``(a, b)`` with ``b``), checked in
+    steps of 64k rows so that the check allocates no column-sized temporaries."""
     if df.height < 2:
         return True
-    x, y = df[a].to_numpy(), df[b].to_numpy()
-    dx = np.diff(x)
-    return bool(((dx > 0) | ((dx == 0) & (np.diff(y) > 0))).all())
+    x = df[a].to_numpy()
+    y = df[b].to_numpy() if b is not None else None
+    step = 1 << 16
+    for i in range(0, x.size - 1, step):
+        j = min(i + step, x.size - 1)
+        x0, x1 = x[i:j], x[i + 1 : j + 1]
+        if y is None:
+            if (x1 < x0).any():
+                return False
+        elif not ((x1 > x0) | ((x1 == x0) & (y[i + 1 : j + 1] > y[i:j]))).all():
+            return False
+    return True
 
 
 _PL_TYPES: dict[str, Any] = {

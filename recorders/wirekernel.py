@@ -1,0 +1,318 @@
+"""The compiled (numba) pass of :func:`recorders.reader.load`: one batch's vote or output
+records, located by the message indexes, checked and decoded straight into the columns.
+
+Why a hand-written fast path: the numpy decoders it replaces (a fixed-layout decoder for
+messages of one layout, ``wire.decode_flat`` for the rest) cost a gather per field and a
+``messages x width`` block per layout, plus a numpy header pass over every record: about
+0.6 s of a 0.9-1.0 s ``load()`` of 1.2 million messages, and their per-batch arrays, joined
+at the end, were much of its peak memory above the frames. This kernel walks each record
+once, in file order, and writes each field into its preallocated column: no intermediate
+arrays of the batch's size but the ``bad`` mask and the two record times.
+
+It is a *general* protobuf decoder of flat messages driven by the schema embedded in the
+file (each field's number, wire type and declared kind, from :func:`wire.field_kinds`), so a
+stranger's producer (fields in any order, absent defaults, repeated occurrences) takes the
+same path. It follows :func:`wire.decode_flat`'s rules exactly: fields in any order, absent
+fields take their default, the last occurrence wins, unknown fields are skipped by wire
+type; a wire type that does not match the declared one, a group, field number 0, a varint or
+length running past the message end, marks the message ``bad``, and so does a string field
+that is not empty and not one of the names it is expected to be (the topic's effector or
+behavior, a known winner): the caller decodes those few with the generic decoder, which
+also notes what they break. The record checks are the reader's (an index entry pointing at
+no message of its channel is an error for the whole file).
+
+The module is imported lazily by the reader; compiled code is cached on disk
+(``cache=True``) like ``bbs_replay/policies/kernels.py``'s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# kinds (the reader maps wire.field_kinds' names to these numbers: see reader._KIND_CODES)
+F64, F32, VARINT, UVARINT, VARINT32, ZIGZAG, U64, I64, U32, I32, BOOL, BYTES = range(12)
+# what a column holds: a double's bits, an int64's bits, 0/1, a string's matched name
+T_F64, T_I64, T_BOOL, T_STR = range(4)
+
+_OPCODE_MESSAGE = 5
+_LENGTH_AT = 1
+_CHANNEL_AT = 9
+_LOG_TIME_AT = 15
+_PUBLISH_TIME_AT = 23
+_DATA_AT = 31
+_HEADER = 9
+_FIXED_BODY = _DATA_AT - _HEADER
+
+
+@njit(cache=True, inline="always")
+def _u64(buf, p):
+    v = np.uint64(0)
+    for k in range(8):
+        v |= np.uint64(buf[p + k]) << np.uint64(8 * k)
+    return v
+
+
+@njit(cache=True, inline="always")
+def _varint(buf, p, end):
+    """(value, position after it); position -1 marks a bad varint (too long or past end)."""
+    v = np.uint64(0)
+    for k in range(10):
+        if p + k >= end:
+            return v, -1
+        b = buf[p + k]
+        v |= np.uint64(b & 0x7F) << np.uint64(7 * k)
+        if b < 0x80:
+            return v, p + k + 1
+    return v, -1
+
+
+_TEMPLATES = 4  # layouts remembered per channel (round robin)
+_MAX_SIZE = 256  # longer messages are always parsed field by field
+_MAX_OCCURRENCES = 32
+
+
+@njit(cache=True)
+def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, centry, cbytes,
+                out, at, sidx, log_t, pub_t, bad):
+    """Check and decode the message records at ``buf[off[i]:]`` (channel ``cid[i]``).
+
+    ``chan_k[c]``: the spec row of channel ``c`` (-1: no bulk decoding, every row ``bad``).
+    ``spec[k, j]``: (field number (0: absent from the schema), wire type, kind) of column
+    ``j`` for spec row ``k``, and ``slot_of[k, number]`` the column of a small field number
+    (-1: none); ``tgt[j]`` what column ``j`` holds. ``cand[k, j]``: (first, count) of the
+    names a string column may hold, as ``centry`` (offset, length) into ``cbytes``; its
+    column receives the matched name's number, -1 for an absent or empty string. Row ``i``
+    of a numeric column ``j`` is ``out[orow[j], at + i]``, of a string column
+    ``sidx[orow[j], i]``; ``log_t``, ``pub_t`` and ``bad`` are per row. Returns -1, or the
+    first row whose record does not hold.
+
+    Layouts: a message parsed field by field (and whole) becomes its channel's template:
+    its bytes, a mask of the bytes that fix its structure (tags, length prefixes, varints'
+    continuation bits, the contents of the strings the columns take) and where each field
+    occurrence's value is. A later message of the same length whose masked bytes are the
+    same parses exactly the same way (the same fields in the same order, the same
+    lengths, the same strings), so its values are read at the template's offsets without
+    the data-dependent branches of the field-by-field parse (4x faster here)."""
+    m = off.shape[0]
+    nb = buf.shape[0]
+    nf = tgt.shape[0]
+    nk = spec.shape[0]
+    vals = np.zeros(nf, dtype=np.uint64)
+    sat = np.zeros(nf, dtype=np.int64)
+    sln = np.zeros(nf, dtype=np.int64)
+    s32 = np.zeros(1, dtype=np.uint32)
+    f32 = s32.view(np.float32)
+    s64 = np.zeros(1, dtype=np.uint64)
+    f64 = s64.view(np.float64)
+    i64 = s64.view(np.int64)
+    nt = nk * _TEMPLATES
+    t_len = np.zeros(nt, dtype=np.int64)  # 0: an empty template slot
+    t_want = np.zeros((nt, _MAX_SIZE), dtype=np.uint8)
+    t_mask = np.zeros((nt, _MAX_SIZE), dtype=np.uint8)
+    t_nocc = np.zeros(nt, dtype=np.int64)
+    t_occ = np.zeros((nt, _MAX_OCCURRENCES, 4), dtype=np.int64)  # column, wire type, at, len
+    t_next = np.zeros(nk, dtype=np.int64)
+    occ = np.zeros((_MAX_OCCURRENCES, 4), dtype=np.int64)
+    mask = np.zeros(_MAX_SIZE, dtype=np.uint8)
+    for i in range(m):
+        o = off[i]
+        if o < 0 or o + _DATA_AT > nb:
+            return i
+        length = _u64(buf, o + _LENGTH_AT)
+        chan = np.int64(buf[o + _CHANNEL_AT]) | (np.int64(buf[o + _CHANNEL_AT + 1]) << 8)
+        if buf[o] != _OPCODE_MESSAGE or length >= np.uint64(1 << 56) or chan != cid[i]:
+            return i
+        end = o + _HEADER + np.int64(length)
+        if end > n_data or np.int64(length) < _FIXED_BODY:
+            return i
+        log_t[i] = np.int64(_u64(buf, o + _LOG_TIME_AT))
+        pub_t[i] = np.int64(_u64(buf, o + _PUBLISH_TIME_AT))
+        k = chan_k[chan] if chan < chan_k.shape[0] else -1
+        if k < 0:
+            bad[i] = True
+            continue
+        for j in range(nf):
+            vals[j] = 0
+            sln[j] = 0
+        start = o + _DATA_AT
+        size = end - start
+        hit = -1
+        if size <= _MAX_SIZE:
+            for ti in range(k * _TEMPLATES, (k + 1) * _TEMPLATES):
+                if t_len[ti] != size:
+                    continue
+                d = np.uint8(0)
+                for b in range(size):
+                    d |= (buf[start + b] ^ t_want[ti, b]) & t_mask[ti, b]
+                if d == 0:
+                    hit = ti
+                    break
+        ok = True
+        if hit >= 0:
+            for e in range(t_nocc[hit]):
+                j, wt, ln = t_occ[hit, e, 0], t_occ[hit, e, 1], t_occ[hit, e, 3]
+                q = start + t_occ[hit, e, 2]
+                if wt == 1:
+                    vals[j] = _u64(buf, q)
+                elif wt == 5:
+                    vals[j] = _u64(buf, q) & np.uint64(0xFFFFFFFF)
+                elif wt == 0:
+                    v = np.uint64(0)
+                    for b in range(ln):
+                        v |= np.uint64(buf[q + b] & 0x7F) << np.uint64(7 * b)
+                    vals[j] = v
+                else:
+                    sat[j] = q
+                    sln[j] = ln
+        else:
+            nocc = 0
+            for b in range(min(size, _MAX_SIZE)):
+                mask[b] = 0
+            p = start
+            while p < end:
+                p0 = p
+                tag, p = _varint(buf, p, end)
+                if p < 0:
+                    ok = False
+                    break
+                fnum = np.int64(tag >> np.uint64(3))
+                wt = np.int64(tag & np.uint64(7))
+                if fnum == 0:
+                    ok = False
+                    break
+                v = np.uint64(0)
+                vat = p
+                vln = np.int64(0)
+                if wt == 0:
+                    v, p = _varint(buf, p, end)
+                    if p < 0:
+                        ok = False
+                        break
+                    vln = p - vat
+                elif wt == 1:
+                    if p + 8 > end:
+                        ok = False
+                        break
+                    v = _u64(buf, p)
+                    p += 8
+                elif wt == 5:
+                    if p + 4 > end:
+                        ok = False
+                        break
+                    v = _u64(buf, p) & np.uint64(0xFFFFFFFF)
+                    p += 4
+                elif wt == 2:
+                    ln, q = _varint(buf, p, end)
+                    if q < 0 or ln > np.uint64(1 << 40) or q + np.int64(ln) > end:
+                        ok = False
+                        break
+                    vat = q
+                    vln = np.int64(ln)
+                    v = ln
+                    p = q + np.int64(ln)
+                else:
+                    ok = False
+                    break
+                j = -1
+                if fnum < slot_of.shape[1]:
+                    j = slot_of[k, fnum]
+                else:
+                    for jj in range(nf):
+                        if spec[k, jj, 0] == fnum:
+                            j = jj
+                if j >= 0 and spec[k, j, 1] != wt:
+                    ok = False
+                    break
+                if j >= 0:
+                    if wt == 2:
+                        sat[j] = vat
+                        sln[j] = vln
+                    else:
+                        vals[j] = v
+                # the template: structure bytes, and the occurrences the columns take
+                if size <= _MAX_SIZE:
+                    for b in range(p0 - start, vat - start):
+                        mask[b] = 0xFF  # tag and length prefix
+                    if wt == 0:
+                        for b in range(vat - start, p - start):
+                            mask[b] = 0x80  # a varint's length: its continuation bits
+                    elif wt == 2 and j >= 0:
+                        for b in range(vat - start, p - start):
+                            mask[b] = 0xFF  # a string the columns take: its contents
+                    if j >= 0:
+                        if nocc < _MAX_OCCURRENCES:
+                            occ[nocc, 0] = j
+                            occ[nocc, 1] = wt
+                            occ[nocc, 2] = vat - start
+                            occ[nocc, 3] = vln
+                        nocc += 1
+            if ok and size <= _MAX_SIZE and nocc <= _MAX_OCCURRENCES:
+                ti = k * _TEMPLATES + t_next[k]
+                t_next[k] = (t_next[k] + 1) % _TEMPLATES
+                t_len[ti] = size
+                t_nocc[ti] = nocc
+                for b in range(size):
+                    t_want[ti, b] = buf[start + b]
+                    t_mask[ti, b] = mask[b]
+                for e in range(nocc):
+                    for x in range(4):
+                        t_occ[ti, e, x] = occ[e, x]
+        if not ok:
+            bad[i] = True
+            continue
+        for j in range(nf):
+            t = tgt[j]
+            if t == T_STR:
+                got = -1
+                if sln[j] > 0:
+                    first, count = cand[k, j, 0], cand[k, j, 1]
+                    for e in range(first, first + count):
+                        co, cl = centry[e, 0], centry[e, 1]
+                        if cl != sln[j]:
+                            continue
+                        same = True
+                        for b in range(cl):
+                            if buf[sat[j] + b] != cbytes[co + b]:
+                                same = False
+                                break
+                        if same:
+                            got = e - first
+                            break
+                    if got < 0:
+                        ok = False
+                        break
+                sidx[orow[j], i] = got
+                continue
+            kind = spec[k, j, 2]
+            r = vals[j]
+            isfloat = False
+            if kind == F64:
+                isfloat = True
+            elif kind == F32:
+                s32[0] = np.uint32(r & np.uint64(0xFFFFFFFF))
+                f64[0] = np.float64(f32[0])
+                r = s64[0]
+                isfloat = True
+            elif kind in (VARINT32, I32):
+                r &= np.uint64(0xFFFFFFFF)
+                if r & np.uint64(0x80000000):
+                    r |= np.uint64(0xFFFFFFFF00000000)
+            elif kind == ZIGZAG:
+                r = (r >> np.uint64(1)) ^ (np.uint64(0) - (r & np.uint64(1)))
+            elif kind == BOOL:
+                r = np.uint64(1) if r != np.uint64(0) else np.uint64(0)
+            # VARINT, I64: int64 bits; UVARINT, U64, U32: uint64 values
+            if t == T_F64 and not isfloat:
+                if kind in (UVARINT, U64, U32):
+                    f64[0] = np.float64(r)
+                else:
+                    s64[0] = r
+                    f64[0] = np.float64(i64[0])
+                r = s64[0]
+            elif t == T_BOOL:
+                r = np.uint64(1) if r != np.uint64(0) else np.uint64(0)
+            out[orow[j], at + i] = r
+        if not ok:
+            bad[i] = True
+    return -1
