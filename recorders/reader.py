@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import json
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 import polars as pl
@@ -564,11 +564,13 @@ class _Loader:
             outputs = outputs.sort("t_ns", maintain_order=True)
         events_rows: dict[str, list[Any]] = {k: [] for k in EVENT_SCHEMA}
         readings: dict[str, pl.DataFrame] = {}
-        world_messages: dict[str, list[tuple[int, Any]]] = {}
+        world_messages: dict[str, _Decoded] = {}
         world_topics = set(self.world.read_topics)
         sensor_fields = {name: dict(c.fields) for name, c in self.config.sensors.items()}
         for cid, topic in self.other_ch.items():
             rows = self.others[cid]
+            if topic not in world_topics:
+                self.others[cid] = []  # its bytes go once its rows are built
             if not rows:
                 continue
             dec = self.decoder(cid)
@@ -580,7 +582,7 @@ class _Loader:
                     events_rows["component"].append(m.component)
                     events_rows["detail"].append(m.detail)
             elif topic in world_topics:
-                world_messages.setdefault(topic, []).extend((t, dec(d)) for t, d in rows)
+                world_messages.setdefault(topic, _Decoded()).parts.append((dec, rows))
             else:
                 name = topic[len(SENSOR_PREFIX) :]
                 readings[name] = _readings_frame(rows, dec, sensor_fields.get(name))
@@ -774,16 +776,52 @@ _PL_TYPES: dict[str, Any] = {
 }
 
 
+class _Decoded(Sequence[tuple[int, Any]]):
+    """``(log time, message)`` of a topic's records, decoded one at a time as they are read
+    (the world codec reads them once, in order): not every decoded message of a long log at
+    once (about 1 KB each, most of ``load()``'s peak on a boat log before)."""
+
+    def __init__(self) -> None:
+        self.parts: list[tuple[Callable[[bytes], Any], list[tuple[int, bytes]]]] = []
+
+    def __len__(self) -> int:
+        return sum(len(rows) for _, rows in self.parts)
+
+    @overload
+    def __getitem__(self, i: int) -> tuple[int, Any]: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[tuple[int, Any]]: ...
+    def __getitem__(self, i: int | slice) -> tuple[int, Any] | list[tuple[int, Any]]:
+        if isinstance(i, slice):
+            return list(self)[i]
+        if i < 0:
+            i += len(self)
+        for dec, rows in self.parts:
+            if 0 <= i < len(rows):
+                t, data = rows[i]
+                return t, dec(data)
+            i -= len(rows)
+        raise IndexError(i)
+
+    def __iter__(self) -> Iterator[tuple[int, Any]]:
+        for dec, rows in self.parts:
+            for t, data in rows:
+                yield t, dec(data)
+
+
 def _readings_frame(
     rows: list[tuple[int, bytes]], dec: Callable[[bytes], Any], fields: Mapping[str, str] | None
 ) -> pl.DataFrame:
     """Columns ``t_ns`` then the fields in the sensor schema's order (declaration order),
-    typed from the declared field types."""
-    msgs = [dec(d) for _, d in rows]
-    names = [f.name for f in msgs[0].DESCRIPTOR.fields]
+    typed from the declared field types. Each message is decoded, read and let go (not a
+    list of every decoded message)."""
+    names = [f.name for f in dec(rows[0][1]).DESCRIPTOR.fields]
     data: dict[str, list[Any]] = {"t_ns": [t for t, _ in rows]}
-    for n in names:
-        data[n] = [_py(getattr(m, n)) for m in msgs]
+    cols = [data.setdefault(n, []) for n in names]
+    for _, d in rows:
+        m = dec(d)
+        for n, col in zip(names, cols, strict=True):
+            col.append(_py(getattr(m, n)))
     if fields is None:
         return pl.DataFrame(data)
     types = {n: _PL_TYPES[fields[n]] for n in names if fields.get(n) in _PL_TYPES}

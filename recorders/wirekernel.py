@@ -88,12 +88,12 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
     first row whose record does not hold.
 
     Layouts: a message parsed field by field (and whole) becomes its channel's template:
-    its bytes, a mask of the bytes that fix its structure (tags, length prefixes, varints'
-    continuation bits, the contents of the strings the columns take) and where each field
-    occurrence's value is. A later message of the same length whose masked bytes are the
-    same parses exactly the same way (the same fields in the same order, the same
-    lengths, the same strings), so its values are read at the template's offsets without
-    the data-dependent branches of the field-by-field parse (4x faster here)."""
+    the bytes that fix its structure (tags, length prefixes, varints' continuation bits)
+    and where each field occurrence's value is. A later message of the same length with
+    the same structure bytes parses exactly the same way (the same fields in the same
+    order, the same lengths), so its values are read at the template's offsets without the
+    data-dependent branches of the field-by-field parse (3-4x faster here); its strings are
+    matched against the expected names like any other's."""
     m = off.shape[0]
     nb = buf.shape[0]
     nf = tgt.shape[0]
@@ -108,8 +108,10 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
     i64 = s64.view(np.int64)
     nt = nk * _TEMPLATES
     t_len = np.zeros(nt, dtype=np.int64)  # 0: an empty template slot
-    t_want = np.zeros((nt, _MAX_SIZE), dtype=np.uint8)
-    t_mask = np.zeros((nt, _MAX_SIZE), dtype=np.uint8)
+    t_npos = np.zeros(nt, dtype=np.int64)  # the template's structure bytes: how many,
+    t_pos = np.zeros((nt, _MAX_SIZE), dtype=np.int64)  # where,
+    t_want = np.zeros((nt, _MAX_SIZE), dtype=np.uint8)  # their bits under
+    t_mask = np.zeros((nt, _MAX_SIZE), dtype=np.uint8)  # the mask
     t_nocc = np.zeros(nt, dtype=np.int64)
     t_occ = np.zeros((nt, _MAX_OCCURRENCES, 4), dtype=np.int64)  # column, wire type, at, len
     t_next = np.zeros(nk, dtype=np.int64)
@@ -142,10 +144,12 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
             for ti in range(k * _TEMPLATES, (k + 1) * _TEMPLATES):
                 if t_len[ti] != size:
                     continue
-                d = np.uint8(0)
-                for b in range(size):
-                    d |= (buf[start + b] ^ t_want[ti, b]) & t_mask[ti, b]
-                if d == 0:
+                same = True
+                for e in range(t_npos[ti]):
+                    if (buf[start + t_pos[ti, e]] & t_mask[ti, e]) != t_want[ti, e]:
+                        same = False
+                        break
+                if same:
                     hit = ti
                     break
         ok = True
@@ -237,9 +241,6 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
                     if wt == 0:
                         for b in range(vat - start, p - start):
                             mask[b] = 0x80  # a varint's length: its continuation bits
-                    elif wt == 2 and j >= 0:
-                        for b in range(vat - start, p - start):
-                            mask[b] = 0xFF  # a string the columns take: its contents
                     if j >= 0:
                         if nocc < _MAX_OCCURRENCES:
                             occ[nocc, 0] = j
@@ -252,9 +253,14 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
                 t_next[k] = (t_next[k] + 1) % _TEMPLATES
                 t_len[ti] = size
                 t_nocc[ti] = nocc
+                npos = 0
                 for b in range(size):
-                    t_want[ti, b] = buf[start + b]
-                    t_mask[ti, b] = mask[b]
+                    if mask[b]:
+                        t_pos[ti, npos] = b
+                        t_mask[ti, npos] = mask[b]
+                        t_want[ti, npos] = buf[start + b] & mask[b]
+                        npos += 1
+                t_npos[ti] = npos
                 for e in range(nocc):
                     for x in range(4):
                         t_occ[ti, e, x] = occ[e, x]
