@@ -27,7 +27,7 @@ import os
 import struct
 import zlib
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -608,6 +608,8 @@ class Batch:
     offsets: dict[int, np.ndarray]  # channel id -> record offsets (int64) into buf
     log_times: dict[int, np.ndarray]  # channel id -> log times (uint64)
     raw: bytes | memoryview  # the same bytes as ``buf``
+    #: every listed channel's record offsets and channels in file order, when known
+    order: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _index_entries(s: Scan, offset: int) -> tuple[int, np.ndarray]:
@@ -622,20 +624,25 @@ def _index_entries(s: Scan, offset: int) -> tuple[int, np.ndarray]:
 
 
 def iter_batches(
-    s: Scan, channels: set[int] | None = None, batch_bytes: int = 32 << 20
+    s: Scan, channels: set[int] | None = None, batch_bytes: int = 16 << 20
 ) -> Iterator[Batch]:
     """Chunks decompressed in batches of about ``batch_bytes``; ``channels`` limits which
-    channels' offsets are gathered (None: all)."""
-    group: list[ChunkRef] = []
+    channels' offsets are gathered (None: all). While the caller reads a batch, the next
+    one is being decompressed by the worker threads (so two batches' buffers at most)."""
+    groups: list[list[ChunkRef]] = [[]]
     size = 0
     for c in s.chunks:
-        group.append(c)
+        groups[-1].append(c)
         size += c.uncompressed_size
         if size >= batch_bytes:
-            yield _batch(s, group, channels)
-            group, size = [], 0
-    if group:
-        yield _batch(s, group, channels)
+            groups.append([])
+            size = 0
+    groups = [g for g in groups if g]
+    pending = _start(s, groups[0]) if groups else None
+    for k, group in enumerate(groups):
+        current = pending
+        pending = _start(s, groups[k + 1]) if k + 1 < len(groups) else None
+        yield _batch(s, group, channels, current)
     if s.loose:
         yield _loose_batch(s, channels)
 
@@ -770,8 +777,20 @@ def _fill(
     return res
 
 
-def _batch_parallel(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch | None:
-    """The batch, built by worker threads; ``None`` when a chunk needs the plain loop."""
+@dataclass
+class _Pending:
+    """A group's decompression, started on the worker threads."""
+
+    group: list[ChunkRef]
+    slots: list[tuple[ChunkRef, int]]
+    out: np.ndarray
+    want_crc: bool
+    parts: list[Future[list[tuple[int, int]]]]
+
+
+def _start(s: Scan, group: list[ChunkRef]) -> _Pending | None:
+    """Start decompressing ``group`` on the worker threads (``None`` when a chunk needs the
+    plain loop). Pure, like :func:`_fill`: nothing is judged until :func:`_batch_parallel`."""
     if any(c.bad is not None or c.compression not in ("", "zstd") for c in group):
         return None
     want_crc = not s.verified
@@ -786,13 +805,26 @@ def _batch_parallel(s: Scan, group: list[ChunkRef], channels: set[int] | None) -
     k = min(_WORKERS, len(slots))
     step = -(-len(slots) // k)
     runs = [slots[i : i + step] for i in range(0, len(slots), step)]
-    if len(runs) == 1:
-        got = _fill(s, runs[0], out, want_crc)
-    else:
-        got = [r for part in _pool().map(lambda r: _fill(s, r, out, want_crc), runs) for r in part]
+    parts = [_pool().submit(_fill, s, r, out, want_crc) for r in runs]
+    return _Pending(group, slots, out, want_crc, parts)
+
+
+def _batch_parallel(
+    s: Scan, group: list[ChunkRef], channels: set[int] | None, pending: _Pending | None = None
+) -> Batch | None:
+    """The batch, built by worker threads (``pending``: already started); ``None`` when a
+    chunk needs the plain loop."""
+    if pending is None or pending.group is not group:
+        pending = _start(s, group)
+    if pending is None:
+        return None
+    slots, out, want_crc = pending.slots, pending.out, pending.want_crc
+    got = [r for part in pending.parts for r in part.result()]
     for (c, _at), (n, crc) in zip(slots, got, strict=True):
         if n < 0 or (want_crc and not c.checked and c.crc and crc != c.crc):
             return None  # the plain loop names the damage
+    if s.verified and all(c.message_index is not None for c in group):
+        return _trusted_batch(s, slots, channels, out)
     offs: dict[int, list[np.ndarray]] = {}
     times: dict[int, list[np.ndarray]] = {}
     view = memoryview(out)  # type: ignore[arg-type]
@@ -813,6 +845,51 @@ def _batch_parallel(s: Scan, group: list[ChunkRef], channels: set[int] | None) -
         else:
             _walk_into(view[at : at + c.uncompressed_size], at, channels, offs, times)
     return _finish_batch(view, offs, times, out)
+
+
+def _trusted_batch(
+    s: Scan, slots: list[tuple[ChunkRef, int]], channels: set[int] | None, out: np.ndarray
+) -> Batch:
+    """The batch's message indexes, vouched for by the data section's CRC, read by one
+    compiled pass (``wirekernel.index_rows``). Why: the same reading in Python
+    (:func:`_trusted`, a numpy view and two conversions per index record, then a join per
+    channel and a sort of each batch's rows into file order) was about 0.1 s of a
+    1000-chunk file's ``load()``, 14,000 records of a few dozen entries each. The checks are
+    :func:`_trusted`'s (a record of another kind or channel is a corrupt file)."""
+    from . import wirekernel
+
+    p_ioff: list[int] = []
+    p_cid: list[int] = []
+    p_base: list[int] = []
+    chunk_pairs = [0]
+    for c, at in slots:
+        assert c.message_index is not None
+        c.checked = True
+        for cid, ioff in c.message_index.items():
+            p_ioff.append(ioff)
+            p_cid.append(cid)
+            p_base.append(at)
+        chunk_pairs.append(len(p_ioff))
+    wanted = sorted({c for c in p_cid if channels is None or c in channels})
+    slot_of = {c: j for j, c in enumerate(wanted)}
+    cids = np.array(p_cid, dtype=np.int64)
+    err, q, off, tim, seg, all_off, all_slot, ordered = wirekernel.index_rows(
+        np.frombuffer(s.data, dtype=np.uint8), np.array(p_ioff, dtype=np.int64), cids,
+        np.array([slot_of.get(c, -1) for c in p_cid], dtype=np.int64),
+        np.array(p_base, dtype=np.int64), np.array(chunk_pairs, dtype=np.int64), len(wanted),
+        out.size - _PAD,
+    )  # fmt: skip
+    if err == 1:
+        raise LogError(f"{s.path}: corrupt MCAP: no message index at byte {p_ioff[q]}")
+    if err == 2:
+        raise LogError(f"{s.path}: corrupt MCAP: message index channel mismatch")
+    if err:
+        raise LogError(f"{s.path}: corrupt MCAP: the message index at byte {p_ioff[q]} runs "
+                       "past the file")  # fmt: skip
+    offsets = {c: off[seg[j] : seg[j + 1]] for j, c in enumerate(wanted)}
+    log_times = {c: tim[seg[j] : seg[j + 1]] for j, c in enumerate(wanted)}
+    order = (all_off, np.array(wanted, dtype=np.int64)[all_slot]) if ordered else None
+    return Batch(out, offsets, log_times, memoryview(out), order)  # type: ignore[arg-type]
 
 
 def _walk_into(
@@ -851,15 +928,19 @@ def _release(s: Scan, group: list[ChunkRef]) -> None:
             s.data.madvise(mmap.MADV_DONTNEED, lo, hi - lo)
 
 
-def _batch(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
+def _batch(
+    s: Scan, group: list[ChunkRef], channels: set[int] | None, pending: _Pending | None = None
+) -> Batch:
     try:
-        return _batch_of(s, group, channels)
+        return _batch_of(s, group, channels, pending)
     finally:
         _release(s, group)
 
 
-def _batch_of(s: Scan, group: list[ChunkRef], channels: set[int] | None) -> Batch:
-    fast = _batch_parallel(s, group, channels)
+def _batch_of(
+    s: Scan, group: list[ChunkRef], channels: set[int] | None, pending: _Pending | None
+) -> Batch:
+    fast = _batch_parallel(s, group, channels, pending)
     if fast is not None:
         return fast
     parts: list[bytes] = []

@@ -301,6 +301,12 @@ class _Loader:
     def _rows(self, batch: Batch, chans: Mapping[int, Any]) -> tuple[np.ndarray, np.ndarray]:
         """The record offsets and channels of one batch's messages of ``chans``, in file
         order."""
+        if batch.order is not None:  # known: this kind's rows of it
+            all_off, all_cid = batch.order
+            lut = np.zeros(max(max(chans, default=0), int(all_cid.max(initial=0))) + 1, bool)
+            lut[list(chans)] = True
+            mine = lut[all_cid]
+            return all_off[mine], all_cid[mine]
         offs, cids = [], []
         for c in chans:
             o = batch.offsets.get(c)

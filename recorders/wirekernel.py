@@ -21,8 +21,9 @@ behavior, a known winner): the caller decodes those few with the generic decoder
 also notes what they break. The record checks are the reader's (an index entry pointing at
 no message of its channel is an error for the whole file).
 
-The module is imported lazily by the reader; compiled code is cached on disk
-(``cache=True``) like ``bbs_replay/policies/kernels.py``'s.
+Compiled code is cached on disk (``cache=True``) like ``bbs_replay/policies/kernels.py``'s;
+the kernel releases the GIL (``nogil``), so the worker threads decompress the next batch
+while it runs.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ _MAX_SIZE = 256  # longer messages are always parsed field by field
 _MAX_OCCURRENCES = 32
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, centry, cbytes,
                 out, at, sidx, log_t, pub_t, bad):
     """Check and decode the message records at ``buf[off[i]:]`` (channel ``cid[i]``).
@@ -322,3 +323,112 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
         if not ok:
             bad[i] = True
     return -1
+
+
+@njit(cache=True, inline="always")
+def _u32(buf, p):
+    return np.int64(buf[p]) | (np.int64(buf[p + 1]) << 8) | (np.int64(buf[p + 2]) << 16) | (
+        np.int64(buf[p + 3]) << 24
+    )
+
+
+@njit(cache=True, nogil=True)
+def index_rows(data, p_ioff, p_cid, p_slot, p_base, chunk_pairs, nslot, n_buf):
+    """One batch's message index records (``data``: the file's bytes), read and checked.
+
+    Pair ``q`` is the index record at ``p_ioff[q]`` of channel ``p_cid[q]`` of a chunk
+    whose records start at ``p_base[q]`` in the batch buffer (``n_buf`` bytes long);
+    ``p_slot[q]`` is its channel's column (-1: not wanted: checked, not read); chunk ``k``'s
+    pairs are ``chunk_pairs[k]`` up to ``chunk_pairs[k + 1]``. Returns ``(error, pair, off,
+    time, seg, all_off, all_slot, sorted)``: ``error`` 0, or 1 (no message index record at
+    the pair's offset), 2 (one of another channel), 3 (entries that run past the file or do
+    not pair); per channel column ``j`` its entries' record offsets (plus the base) and log
+    times in chunk order at ``seg[j]:seg[j + 1]``; and every wanted entry in file order
+    when that order is sure (``sorted``; else the caller sorts)."""
+    npairs = p_ioff.shape[0]
+    size = data.shape[0]
+    cnt = np.zeros(npairs, dtype=np.int64)
+    per = np.zeros(nslot, dtype=np.int64)
+    empty_i = np.zeros(0, dtype=np.int64)
+    empty_u = np.zeros(0, dtype=np.uint64)
+    for q in range(npairs):
+        o = p_ioff[q]
+        if o < 0 or o + 15 > size or data[o] != 0x07:
+            return 1, q, empty_i, empty_u, empty_i, empty_i, empty_i, False
+        ch = np.int64(data[o + 9]) | (np.int64(data[o + 10]) << 8)
+        if ch != p_cid[q]:
+            return 2, q, empty_i, empty_u, empty_i, empty_i, empty_i, False
+        nbytes = _u32(data, o + 11)
+        if o + 15 + nbytes > size or (nbytes // 8) % 2:
+            return 3, q, empty_i, empty_u, empty_i, empty_i, empty_i, False
+        cnt[q] = nbytes // 16
+        if p_slot[q] >= 0:
+            per[p_slot[q]] += cnt[q]
+    seg = np.zeros(nslot + 1, dtype=np.int64)
+    for j in range(nslot):
+        seg[j + 1] = seg[j] + per[j]
+    total = seg[nslot]
+    off = np.empty(total, dtype=np.int64)
+    tim = np.empty(total, dtype=np.uint64)
+    all_off = np.empty(total, dtype=np.int64)
+    all_slot = np.empty(total, dtype=np.int64)
+    fill = seg[:nslot].copy()
+    lo = np.zeros(npairs, dtype=np.int64)
+    hi = np.zeros(npairs, dtype=np.int64)
+    slot_at = np.empty(total, dtype=np.int64)
+    bucket = np.full(1 << 12, -1, dtype=np.int64)
+    ordered = True
+    e = 0
+    for k in range(chunk_pairs.shape[0] - 1):
+        for q in range(chunk_pairs[k], chunk_pairs[k + 1]):
+            j = p_slot[q]
+            if j < 0:
+                continue
+            lo[q] = fill[j]
+            at = p_ioff[q] + 15
+            for r in range(cnt[q]):
+                x = fill[j]
+                tim[x] = _u64(data, at + 16 * r)
+                off[x] = np.int64(_u64(data, at + 16 * r + 8)) + p_base[q]
+                fill[j] = x + 1
+            hi[q] = fill[j]
+        if not ordered:
+            continue
+        # file order by buckets: records are at least _DATA_AT bytes long, so two messages'
+        # offsets never share a bucket of that width (if they do, the index is not as a
+        # writer makes one: the caller sorts)
+        first, last = chunk_pairs[k], chunk_pairs[k + 1]
+        if first == last:
+            continue
+        base = p_base[first]
+        span = 0
+        for q in range(first, last):
+            if p_slot[q] >= 0:
+                for x in range(lo[q], hi[q]):
+                    if off[x] < base or off[x] >= n_buf:  # no message: the caller says so
+                        ordered = False
+                    span = max(span, (off[x] - base) // _DATA_AT + 1)
+        if not ordered:
+            continue
+        if span > bucket.shape[0]:
+            bucket = np.full(2 * span, -1, dtype=np.int64)
+        for q in range(first, last):
+            if p_slot[q] < 0:
+                continue
+            for x in range(lo[q], hi[q]):
+                b = (off[x] - base) // _DATA_AT
+                if b < 0 or bucket[b] >= 0:
+                    ordered = False
+                    break
+                bucket[b] = x
+                slot_at[x] = p_slot[q]
+        for b in range(span):
+            x = bucket[b]
+            if x >= 0:
+                all_off[e] = off[x]
+                all_slot[e] = slot_at[x]
+                e += 1
+                bucket[b] = -1
+        if not ordered:
+            bucket[:] = -1
+    return 0, -1, off, tim, seg, all_off, all_slot, ordered
