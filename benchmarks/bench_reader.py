@@ -174,11 +174,13 @@ def cold_load(path: Path) -> dict[str, Any]:
     import polars  # noqa: F401
 
     before = _rss_mb()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     log = load(path)
     dt = time.perf_counter() - t0
+    cpu = time.process_time() - c0
     frames = log.votes.estimated_size() + log.outputs.estimated_size()
-    return {"tree": _tree(), "s": dt,
+    return {"tree": _tree(), "s": dt, "cpu_s": cpu,
             "n": log.votes.height + log.outputs.height, "frames_mb": frames / 1e6,
             "peak_mb": _peak_mb() - before, "total_peak_mb": _peak_mb()}  # fmt: skip
 
@@ -206,7 +208,7 @@ def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
     t_mcap = time_mcap(path)
     med: dict[str, dict[str, float]] = {}
     for name, rs in runs.items():
-        m = med[name] = {k: statistics.median(r[k] for r in rs) for k in ("s", "peak_mb")}
+        m = med[name] = {k: statistics.median(r[k] for r in rs) for k in ("s", "cpu_s", "peak_mb")}
         m["frames_mb"] = rs[0]["frames_mb"]
         n = rs[0]["n"]
         m["rate"] = n / m["s"]
@@ -217,6 +219,8 @@ def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
         print(f"{name} ({sides[name]}), medians of {n_rounds} cold load()s:")
         print(f"  load(): {m['s']:.3f} s ({times}): {m['rate'] / 1e6:.2f}M msg/s (target >= 4M), "
               f"{m['vs_mcap']:.1f}x iter_decoded_messages (target >= 40x)")  # fmt: skip
+        cpus = ", ".join(f"{r['cpu_s']:.3f}" for r in rs)
+        print(f"  CPU time of load(), all threads: {m['cpu_s']:.3f} s ({cpus})")
         print(f"  peak RSS above the imports: {m['peak_mb']:.0f} MB ({peaks}) for "
               f"{m['frames_mb']:.0f} MB of frames: {m['mem']:.2f}x (target <= 3x)")  # fmt: skip
     print(f"mcap iter_decoded_messages, same file, same run: {t_mcap:.2f} s "

@@ -70,6 +70,8 @@ def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = 
     s = scan(path)
     try:
         config = config_of(s)
+        if s.chunks:
+            wirekernel.warm_up()
         loader = _Loader(s, config, bulk)
         with corrupt_as_log_error(path):
             log = loader.run()

@@ -432,3 +432,29 @@ def index_rows(data, p_ioff, p_cid, p_slot, p_base, chunk_pairs, nslot, n_buf):
         if not ordered:
             bucket[:] = -1
     return 0, -1, off, tim, seg, all_off, all_slot, ordered
+
+
+_warm: list[object] = []
+
+
+def warm_up() -> None:
+    """Load both kernels (numba's start-up and the cached code: about 0.1-0.2 s, once per
+    process) on a thread of their own, so that it overlaps the scan of the file and the
+    first batch's decompression, which release the GIL. The first real call waits for it
+    (numba's dispatcher lock) if it is not done."""
+    if _warm:
+        return
+    import threading
+
+    def run() -> None:
+        z = np.zeros(0, dtype=np.int64)
+        u8 = np.zeros(16, dtype=np.uint8)
+        decode_rows(u8, 0, z, z, z, np.zeros((1, 1, 3), np.int64), np.zeros((1, 64), np.int64),
+                    np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),
+                    np.zeros((0, 2), np.int64), u8, np.zeros((1, 0), np.uint64), 0,
+                    np.zeros((1, 0), np.int64), z, z, np.zeros(0, dtype=np.bool_))  # fmt: skip
+        index_rows(u8, z, z, z, z, np.zeros(1, np.int64), 0, 0)
+
+    t = threading.Thread(target=run, name="bbs-kernels", daemon=True)
+    _warm.append(t)
+    t.start()
