@@ -167,12 +167,19 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e3  # KB on Linux
 
 
-def cold_load(path: Path) -> dict[str, Any]:
+def cold_load(path: Path, numba_ready: bool = False) -> dict[str, Any]:
     """One cold ``load()`` in this (fresh) process: its time, rows, the frames' bytes and
-    the peak RSS above the imports."""
+    the peak RSS above the imports. ``numba_ready``: after numba's start-up in the process
+    (as in ``bbs replay`` and ``bbs report``, whose replay kernels start it anyway)."""
     import numpy  # noqa: F401
     import polars  # noqa: F401
 
+    if numba_ready:
+        from recorders import wirekernel
+
+        wirekernel.warm_up()
+        for t in wirekernel._warm:
+            t.join()  # type: ignore[attr-defined]
     before = _rss_mb()
     c0 = time.process_time()
     t0 = time.perf_counter()
@@ -201,10 +208,13 @@ def _sides(baseline: Path | None) -> dict[str, Path]:
 
 def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
     sides = _sides(baseline)
-    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in sides}
+    ready = "this tree, numba started"
+    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in [*sides, ready]}
     for _ in range(n_rounds):
         for name, root in sides.items():
             runs[name].append(_child(root, ["--cold-load", str(path)]))
+        runs[ready].append(_child(sides["this tree"], ["--cold-load", str(path), "--ready"]))
+    sides = {**sides, ready: sides["this tree"]}
     t_mcap = time_mcap(path)
     med: dict[str, dict[str, float]] = {}
     for name, rs in runs.items():
@@ -216,7 +226,7 @@ def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
         m["mem"] = m["peak_mb"] / m["frames_mb"]
         times = ", ".join(f"{r['s']:.3f}" for r in rs)
         peaks = ", ".join(f"{r['peak_mb']:.0f}" for r in rs)
-        print(f"{name} ({sides[name]}), medians of {n_rounds} cold load()s:")
+        print(f"{name} ({sides[name]}), medians of {n_rounds} load()s, each in a fresh process:")
         print(f"  load(): {m['s']:.3f} s ({times}): {m['rate'] / 1e6:.2f}M msg/s (target >= 4M), "
               f"{m['vs_mcap']:.1f}x iter_decoded_messages (target >= 40x)")  # fmt: skip
         cpus = ", ".join(f"{r['cpu_s']:.3f}" for r in rs)
@@ -271,10 +281,11 @@ def main() -> None:
     ap.add_argument("--commands", type=Path, default=None, help="peak RSS of load, replay, "
                     "report on this log")  # fmt: skip
     ap.add_argument("--cold-load", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--ready", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--command-peak", nargs=2, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.cold_load is not None:
-        print(json.dumps(cold_load(args.cold_load)))
+        print(json.dumps(cold_load(args.cold_load, args.ready)))
         return
     if args.command_peak is not None:
         print(json.dumps(command_peak(*args.command_peak)))
