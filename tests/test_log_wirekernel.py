@@ -190,3 +190,59 @@ def test_compiled_decoder_matches_the_numpy_reference(schema: str) -> None:
         else:
             want = ref.astype(np.int64).view(np.uint64)
         assert (out[nums.index(name)][good] == want).all(), name
+
+
+def index_record(cid: int, entries: list[tuple[int, int]]) -> bytes:
+    body = struct.pack("<HI", cid, 16 * len(entries)) + b"".join(
+        struct.pack("<QQ", t, o) for t, o in entries
+    )
+    return struct.pack("<BQ", 0x07, len(body)) + body
+
+
+def test_index_pass_reads_checks_and_orders_the_entries() -> None:
+    """``index_rows``: each channel's entries in chunk order, every wanted entry in file order
+    (whatever order the index lists them in), the unwanted channel checked but not read, and
+    an index that is not one, of another channel, or pointing outside its chunk, reported."""
+    rng = random.Random(3)
+    data = bytearray(b"\0" * 8)
+    p_ioff: list[int] = []
+    p_cid: list[int] = []
+    p_base: list[int] = []
+    chunk_pairs = [0]
+    want_order: list[tuple[int, int]] = []
+    want_times: list[tuple[int, int, int]] = []
+    base = 0
+    for _chunk in range(5):
+        n = rng.randrange(5, 40)
+        offs = [40 * k + rng.randrange(0, 5) for k in range(n)]  # records >= 31 bytes apart
+        chans = [rng.choice([1, 2, 3]) for _ in range(n)]
+        for cid in (1, 2, 3):
+            mine = [(1000 + o, o) for o, c in zip(offs, chans, strict=True) if c == cid]
+            rng.shuffle(mine)  # an index in log-time order need not be in file order
+            p_ioff.append(len(data))
+            p_cid.append(cid)
+            p_base.append(base)
+            data += index_record(cid, mine)
+        chunk_pairs.append(len(p_ioff))
+        want_order += [(o + base, c) for o, c in zip(offs, chans, strict=True) if c != 3]
+        want_times += [(o + base, c, 1000 + o) for o, c in zip(offs, chans, strict=True)]
+        base += 40 * n + 40
+    arr = np.frombuffer(bytes(data) + bytes(16), dtype=np.uint8)
+    slot = np.array([{1: 0, 2: 1}.get(c, -1) for c in p_cid], dtype=np.int64)
+
+    def run(ioff: list[int], cids: list[int], n_buf: int = base) -> tuple[Any, ...]:
+        return tuple(wirekernel.index_rows(
+            arr, np.array(ioff, np.int64), np.array(cids, np.int64), slot,
+            np.array(p_base, np.int64), np.array(chunk_pairs, np.int64), 2, n_buf,
+        ))  # fmt: skip
+
+    err, _q, off, tim, seg, all_off, all_slot, ordered = run(p_ioff, p_cid)
+    assert err == 0 and ordered
+    assert [(int(o), [1, 2][s]) for o, s in zip(all_off, all_slot, strict=True)] == want_order
+    for j, cid in enumerate((1, 2)):
+        got = set(zip(off[seg[j] : seg[j + 1]].tolist(), tim[seg[j] : seg[j + 1]].tolist(),
+                      strict=True))  # fmt: skip
+        assert got == {(o, t) for o, c, t in want_times if c == cid}
+    assert run([p_ioff[0] + 1, *p_ioff[1:]], p_cid)[:2] == (1, 0)  # no index record there
+    assert run(p_ioff, [2, *p_cid[1:]])[:2] == (2, 0)  # an index of another channel
+    assert not run(p_ioff, p_cid, n_buf=base - 200)[7]  # entries past the batch: not ordered
