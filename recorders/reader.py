@@ -204,7 +204,10 @@ class _Loader:
         if st is None or self.s.walked:
             return 0
         counts = st.channel_message_counts or {}
-        return sum(int(counts.get(c, 0)) for c in chans)
+        # no more records than the chunks' declared bytes hold (a record is at least
+        # MESSAGE_DATA_AT bytes)
+        room = sum(c.uncompressed_size for c in self.s.chunks) // MESSAGE_DATA_AT
+        return max(0, min(room, sum(int(counts.get(c, 0)) for c in chans)))
 
     def problem(self, check: str, count: int, example: str) -> None:
         if count:
@@ -654,8 +657,12 @@ class _Table:
 
     def __init__(self, numeric: list[str], names: list[str], capacity: int) -> None:
         self.numeric = {k: i for i, k in enumerate(numeric)}
-        self.block = np.empty((len(numeric), capacity), dtype=np.uint64)
-        self.codes = {k: np.empty(capacity, dtype=np.uint32) for k in names}
+        try:  # a summary's counts are only a hint (unread pages cost nothing)
+            self.block = np.empty((len(numeric), capacity), dtype=np.uint64)
+            self.codes = {k: np.empty(capacity, dtype=np.uint32) for k in names}
+        except (MemoryError, ValueError):  # a count no file could hold: grow as it comes
+            self.block = np.empty((len(numeric), 0), dtype=np.uint64)
+            self.codes = {k: np.empty(0, dtype=np.uint32) for k in names}
         self.n = 0
 
     def reserve(self, m: int) -> int:
