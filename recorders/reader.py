@@ -840,7 +840,35 @@ def _readings_frame(
     if fields is None:
         return pl.DataFrame(data)
     types = {n: _PL_TYPES[fields[n]] for n in names if fields.get(n) in _PL_TYPES}
-    return pl.DataFrame(data, schema_overrides={"t_ns": pl.Int64, **types})
+    out: dict[str, Any] = dict(data)
+    for n in names:
+        kind = fields.get(n)
+        if kind in _FIXED_LISTS:
+            fixed = _fixed_list(n, data[n], _FIXED_LISTS[kind])
+            if fixed is not None:
+                out[n] = fixed
+                types.pop(n, None)
+    return pl.DataFrame(out, schema_overrides={"t_ns": pl.Int64, **types})
+
+
+_FIXED_LISTS: dict[str, Any] = {"repeated double": np.float64, "repeated int64": np.int64}
+
+
+def _fixed_list(name: str, lists: list[list[Any]], dtype: Any) -> pl.Series | None:
+    """A repeated field whose every value has the same length, as a list column built from
+    one numpy block. Why: polars builds a list column from Python lists one inner Series at
+    a time (about 10 µs a row: most of a boat log's load(), whose sonar ranges are such a
+    field). The same values and type; None (the general path) for ragged or empty lists,
+    or integers numpy cannot hold."""
+    k = len(lists[0]) if lists else 0
+    if k == 0 or any(len(v) != k for v in lists):
+        return None
+    try:
+        block = np.array(lists, dtype=dtype)
+    except (OverflowError, TypeError, ValueError):
+        return None
+    inner = pl.Float64 if dtype is np.float64 else pl.Int64
+    return pl.Series(name, block.ravel()).reshape((len(lists), k)).cast(pl.List(inner))
 
 
 def _py(v: Any) -> Any:
