@@ -9,7 +9,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -135,10 +134,24 @@ def test_ctrl_c_during_start_up_is_one_line(tmp_path: Path) -> None:
     bbs = Path(sys.executable).parent / "bbs"
     if not bbs.exists():
         pytest.skip("no bbs script in this environment")
+    # Python reports each import as it ends (-X importtime): the signal goes once the entry
+    # point is imported, while the command line's slow imports (numpy, polars) run, and not
+    # before (a Ctrl-C during the interpreter's own start-up is not the entry point's to
+    # catch; a fixed delay reached it there on a loaded machine)
+    env = os.environ | {"PYTHONPROFILEIMPORTTIME": "1"}
     proc = subprocess.Popen([str(bbs), "info", str(LOG)], stderr=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)  # fmt: skip
-    time.sleep(0.15)  # inside the imports (numpy, polars) of the start-up
+                            stdout=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    assert proc.stderr is not None
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if line.rstrip().endswith("bbs_replay._entry"):
+            break
     proc.send_signal(signal.SIGINT)
     _out, err = proc.communicate(timeout=30)
+    err = "".join(seen) + err
+    assert "bbs_replay._entry" in err, err
     assert "Traceback" not in err
     assert proc.returncode in (130, 0), err  # 0: the command was fast enough to finish
+    if proc.returncode == 130:
+        assert "bbs: interrupted" in err
