@@ -56,7 +56,7 @@ def record_cmd(
     from recorders.recorder import McapRecorder
     from recorders.threaded import ThreadedRecorder
 
-    from ..sim import build, load_scenario
+    from ..sim import build, load_scenario, warm_up
     from ..sim.scenario import check_run_length
     from ..stop import stop_on_signals
     from .cmd_run import (
@@ -74,6 +74,7 @@ def record_cmd(
     duration_ns = setup.duration_ns if duration is None else duration
     rec: Any
     if realtime:
+        warm_up(sc)  # the compiled simulation ready before the wall clock starts
         rec = ThreadedRecorder(target, compression=compression, geometry=setup.world.geometry())
     else:
         rec = McapRecorder(target, compression=compression, geometry=setup.world.geometry())

@@ -147,3 +147,12 @@ def simulate(
     """Build and run ``scenario``; ``summary.mission`` holds the world's metrics. The run
     ends at ``duration_ns`` (default: the scenario's) or shortly after the boat docks."""
     return build(scenario, seed=seed, policy=policy).run(duration_ns, sinks, progress)
+
+
+def warm_up(scenario: Scenario) -> None:
+    """Build (the first run in an environment: a few seconds) or load from numba's cache
+    (about 0.25 s) the simulation's compiled kernels now, by a throwaway simulated second
+    of ``scenario`` with no sink. A real-time run calls it before its clock starts, so
+    that its first ticks are not late by that much (an empty cache made a 4 s real-time
+    run miss 201 deadlines)."""
+    simulate(scenario, duration_ns=1_000_000_000)
