@@ -177,7 +177,10 @@ def decode_flat(
             if kind == "f64":
                 col.values[rows] = raw.view(np.float64)
             elif kind == "f32":
-                col.values[rows] = raw.astype(np.uint32).view(np.float32).astype(np.float64)
+                # a signalling NaN widens to a quiet one (as in any float -> double, upb's
+                # too); numpy would warn about it
+                with np.errstate(invalid="ignore"):
+                    col.values[rows] = raw.astype(np.uint32).view(np.float32).astype(np.float64)
             elif kind in ("i64", "varint"):
                 col.values[rows] = raw.view(np.int64)
             elif kind == "varint32" or kind == "i32":
