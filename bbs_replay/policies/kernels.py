@@ -602,6 +602,7 @@ def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
     ws = np.empty(size)
     extra = np.empty(size)
     inv2s2 = 1.0 / (2.0 * sigma * sigma)
+    tab, inv_h = _kernel_table(sigma, inv2s2)
     for i in range(n):
         m = _gather(start, rows, i, behavior, include, buf)
         n_live[i] = m
@@ -676,7 +677,7 @@ def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
             defer[i] = True
             raw[i] = 0.0
             continue
-        raw[i] = _damn_best(k0, k1, step, extra, c, xs, ws, c, inv2s2, mean)
+        raw[i] = _damn_best(k0, k1, step, extra, c, xs, ws, c, inv2s2, mean, tab, inv_h)
         defer[i] = not _finite(raw[i])
 
 
@@ -690,20 +691,46 @@ def _score(cc, xs, ws, c, inv2s2):
     return score
 
 
+TABLE_PER_SIGMA = 64  # entries of the kernel table per sigma of distance
+TABLE_SIGMAS = 40  # beyond 40 sigma the kernel is exp(-800): 0.0 in doubles
+
+
+@njit(cache=True)
+def _kernel_table(sigma, inv2s2):
+    """The kernel ``exp(-d^2 / 2 sigma^2)`` at the distances ``j * h`` (``h = sigma /
+    TABLE_PER_SIGMA``), and ``1 / h``: ``tab[int(d / h)]`` bounds the kernel at any distance
+    ``d >= 0`` from above (the kernel decreases with the distance), without an ``exp``."""
+    h = sigma / TABLE_PER_SIGMA
+    n = TABLE_PER_SIGMA * TABLE_SIGMAS + 2
+    tab = np.empty(n)
+    for j in range(n):
+        d = j * h
+        tab[j] = math.exp(-d * d * inv2s2)
+    return tab, 1.0 / h
+
+
 @njit(cache=True, inline="always")
-def _bound_score(c_lo, c_hi, xs, ws, c, inv2s2):
+def _bound_score(c_lo, c_hi, xs, ws, c, tab, inv_h):
     """An upper bound of the total of every candidate in ``[c_lo, c_hi]``: each vote's
-    kernel at its distance to the interval (0 inside)."""
+    kernel at its distance to the interval (0 inside), read from the table at the distance
+    rounded down (a larger value: the kernel decreases)."""
+    last = float(tab.shape[0] - 1)
     ub = 0.0
     for q in range(c):
         x = xs[q]
-        d = 0.0
-        if x < c_lo:
-            d = c_lo - x
-        elif x > c_hi:
-            d = x - c_hi
-        ub += ws[q] * math.exp(-d * d * inv2s2)
+        # (selects, not branches: which side of the interval a vote is on is unpredictable)
+        d = max(max(c_lo - x, x - c_hi), 0.0)
+        ub += ws[q] * tab[int(min(d * inv_h, last))]
     return ub
+
+
+@njit(cache=True, inline="always")
+def _cannot_win(ub, b0):
+    """Whether a bound ``ub`` is below the best total ``b0`` by a margin far above the
+    rounding of a sum of exps and of the table's bound (both relative, about 1e-15 a
+    term), so that no candidate under it can reach ``b0``, let alone tie it. Totals too
+    small for the margin to be safe (subnormal) are never pruned."""
+    return b0 > 1e-290 and ub * (1.0 + 1e-9) + 1e-300 < b0
 
 
 @njit(cache=True, inline="always")
@@ -716,24 +743,32 @@ def _better(sc, k1_, k2_, cc, b0, b1, b2, best_c):
 
 
 @njit(cache=True)
-def _damn_best(k0, k1, step, extra, ne, xs, ws, c, inv2s2, mean):
+def _damn_best(k0, k1, step, extra, ne, xs, ws, c, inv2s2, mean, tab, inv_h):
     """``_damn_pick``'s winner among the grid ``k * step`` (k0..k1) and the votes' values
     (``extra``, as the candidate set holds them): the candidate of largest key
     ``(score, -|c - mean|, -|c|)``, the smallest of equal keys, as Python's ascending scan
     with ``>`` keeps it.
 
     Why not that scan: it computes every candidate's total (hundreds per tick, each a sum of
-    exps). Branch and bound gives the same winner in any order: the candidates at the votes
-    are scored first (a high total), then blocks of grid candidates whose upper bound (with
-    a margin far above the rounding of a sum of exps) is below the best total so far are
-    skipped, since none of them can reach it, let alone tie; every other candidate is scored
-    exactly as the scan scores it."""
+    exps). Branch and bound gives the same winner in any order: the heaviest vote's own
+    candidate is scored first (a high total), then every other candidate or block of
+    candidates whose upper bound (``_bound_score``, read from a table of the kernel, no
+    exp; with ``_cannot_win``'s margin) is below the best total so far is skipped, since
+    none of them can reach it, let alone tie; every other candidate is scored exactly as
+    the scan scores it. Blocks of 32 grid candidates, then of 4, then one by one."""
     best_c = 0.0
     b0 = -math.inf
     b1 = 0.0
     b2 = 0.0
-    for p in range(ne):
+    first = 0
+    for q in range(1, c):
+        if ws[q] > ws[first]:
+            first = q
+    for p0 in range(ne):
+        p = first if p0 == 0 else (p0 - 1 if p0 <= first else p0)
         cc = extra[p]
+        if p0 > 0 and _cannot_win(_bound_score(cc, cc, xs, ws, c, tab, inv_h), b0):
+            continue
         sc = _score(cc, xs, ws, c, inv2s2)
         k1_ = -abs(cc - mean)
         k2_ = -abs(cc)
@@ -743,17 +778,18 @@ def _damn_best(k0, k1, step, extra, ne, xs, ws, c, inv2s2, mean):
     small = 4
     for s0 in range(k0, k1 + 1, big):
         s1 = min(k1 + 1, s0 + big)
-        prune = b0 > 1e-290  # (subnormal totals: no margin is safe, score everything)
-        if prune and _bound_score(float(s0) * step, float(s1 - 1) * step, xs, ws, c,
-                                  inv2s2) * (1.0 + 1e-9) + 1e-300 < b0:  # fmt: skip
+        if _cannot_win(_bound_score(float(s0) * step, float(s1 - 1) * step, xs, ws, c, tab,
+                                    inv_h), b0):  # fmt: skip
             continue
         for t0 in range(s0, s1, small):
             t1 = min(s1, t0 + small)
-            if prune and _bound_score(float(t0) * step, float(t1 - 1) * step, xs, ws, c,
-                                      inv2s2) * (1.0 + 1e-9) + 1e-300 < b0:  # fmt: skip
+            if _cannot_win(_bound_score(float(t0) * step, float(t1 - 1) * step, xs, ws, c,
+                                        tab, inv_h), b0):  # fmt: skip
                 continue
             for k in range(t0, t1):
                 cc = float(k) * step
+                if _cannot_win(_bound_score(cc, cc, xs, ws, c, tab, inv_h), b0):
+                    continue
                 sc = _score(cc, xs, ws, c, inv2s2)
                 k1_ = -abs(cc - mean)
                 k2_ = -abs(cc)
