@@ -4,6 +4,7 @@ policy) and ``batch`` (every built-in's compiled batch form), and whatever the b
 
 from __future__ import annotations
 
+import math
 import random
 from typing import Any
 
@@ -340,5 +341,33 @@ def test_damns_pruned_search_picks_the_per_tick_candidate(
     pol = get_policy(policy)
     for supersede in (True, False):
         ref, got = (replay_effector(frame, ticks, spec, pol, p_max=P_MAX, supersede=supersede,
+                                    engine=e) for e in ("live", "batch"))  # fmt: skip
+        assert_same(got, ref)
+
+
+@pytest.mark.parametrize("odd", [math.nan, -2.0, -0.0])
+def test_weighteds_walk_form_gives_the_per_tick_bits_whatever_the_priorities(odd: float) -> None:
+    """Without supersede, weighted's walk form (``kernels.weighted_every``) adds every live
+    vote's ``p * x``, which is the per-tick rule's sum only for priorities >= 0 (±0 adds
+    nothing): a block holding a NaN or negative priority (a log breaking the contract) is
+    fused the table's way; -0.0 is the walk's. Same bits as the live engine either way."""
+    from bbs_replay import get_policy
+    from bbs_replay.runlog import EffectorSpec, votes_frame
+
+    rng = random.Random(7)
+    rows = [(k * 10**6, rng.choice("abc"), rng.choice([-1.0, -0.0, 0.0, 2.0, rng.uniform(-3, 3)]),
+             odd if k % 17 == 5 else rng.choice([0.0, 1.0, 2.5, P_MAX]), 40 * 10**6, k)
+            for k in range(300)]  # fmt: skip
+    frame = votes_frame({
+        "behavior": [r[1] for r in rows], "effector": ["e"] * len(rows),
+        "value": [r[2] for r in rows], "priority": [r[3] for r in rows],
+        "lifetime_ns": [r[4] for r in rows], "cast_ns": [r[0] for r in rows],
+        "arrival_ns": [r[0] for r in rows], "seq": [r[5] for r in rows],
+    })  # fmt: skip
+    ticks = np.arange(0, 320 * 10**6, 3 * 10**6, dtype=np.int64)
+    spec = EffectorSpec("e", -np.inf, np.inf, Idle.hold(0.0))
+    for policy in ("weighted_accumulate", "consume_once"):
+        pol = get_policy(policy)
+        ref, got = (replay_effector(frame, ticks, spec, pol, p_max=P_MAX, supersede=False,
                                     engine=e) for e in ("live", "batch"))  # fmt: skip
         assert_same(got, ref)

@@ -21,7 +21,7 @@ from ..vote import Vote
 
 if TYPE_CHECKING:
     from .attribution import Attribution
-    from .batch import BatchFn
+    from .batch import BatchFn, WalkFn
 
 LiveRule = Literal["lifetime", "consume_once"]
 ParamKind = Literal["duration", "float"]
@@ -55,6 +55,9 @@ class Policy:
     one, and reports say so). ``batch`` is the policy's vectorized form over the live sets
     of a block of ticks (:class:`~bbs_replay.policies.batch.LiveTable`, built by the policy's
     own live rule and supersede), bit-identical to ``fuse``; ``None`` when it has none.
+    ``walk`` is an optional second form of ``batch`` that fuses while the live sets are
+    walked, without a table (:class:`~bbs_replay.policies.batch.WalkFn`); the batch engine
+    tries it first on each block. It must give the bits of ``batch``.
     """
 
     name: str
@@ -64,6 +67,7 @@ class Policy:
     supersede: bool | None = None
     attribution: Attribution | None = None
     batch: BatchFn | None = None
+    walk: WalkFn | None = None
     #: the parameters the policy takes, and a builder of the policy with given values
     params: tuple[Param, ...] = ()
     configure: Callable[[Mapping[str, float | int]], Policy] | None = None

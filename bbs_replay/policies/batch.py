@@ -171,6 +171,25 @@ class BlockOut:
                    np.empty(n, dtype=np.int64), np.zeros(n, dtype=bool))  # fmt: skip
 
 
+class WalkFn(Protocol):
+    """A batch form fused with the live-set walk: fuse the next ``ticks`` of ``walker``
+    straight from the votes it holds, without a :class:`LiveTable`, advance the walker
+    exactly as ``walker.table(ticks)`` would, and return True; or return False with the
+    walker as it was, and the engine builds the table and calls the policy's ``batch``
+    (e.g. for a block with a tick to defer, or a walk the form does not serve). It must give
+    the bits of ``batch``."""
+
+    def __call__(
+        self,
+        walker: LiveWalker,
+        ticks: np.ndarray,
+        include: np.ndarray,
+        state: dict[str, Any],
+        out: BlockOut,
+        /,
+    ) -> bool: ...
+
+
 class BatchFn(Protocol):
     """A policy's batch form: fuse every tick of ``table``, counting only the behaviors
     where ``include`` (a bool per behavior row) is true, into ``out``. ``state`` is the
@@ -216,6 +235,28 @@ def weighted_batch(t: LiveTable, include: np.ndarray, state: dict[str, Any], out
     from . import kernels
 
     kernels.weighted(*_args(t, include), t.priority, include, t.p_max, *_outs(out))
+
+
+def weighted_walk(
+    w: LiveWalker, ticks: np.ndarray, include: np.ndarray, state: dict[str, Any], out: BlockOut
+) -> bool:
+    """``weighted``'s walk form (see ``kernels.weighted_every`` why), for the walks without
+    supersede; the held votes are advanced on copies and kept only when no tick of the
+    block is deferred (then the block goes the table's way, from the same state)."""
+    if w.supersede:
+        return False
+    from . import kernels
+
+    c = w.cols
+    t = np.ascontiguousarray(ticks, dtype=np.int64)
+    qn = w.qn.copy()
+    k, queue = kernels.weighted_every(
+        t, w.sel, c["arrival"], c["lifetime"], c["behavior"], c["value"], c["priority"],
+        include, w.p_max, w.k, w.queue.copy(), qn, w.consume_once, *_outs(out))  # fmt: skip
+    if out.defer.any():
+        return False
+    w.k, w.queue, w.qn = k, queue, qn
+    return True
 
 
 def rate_normalized_batch(

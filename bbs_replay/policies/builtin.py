@@ -26,6 +26,7 @@ from .batch import (
     rate_normalized_batch,
     weighted_batch,
     weighted_median_batch,
+    weighted_walk,
     wta_incumbent_batch,
 )
 from .registry import policy, register
@@ -86,6 +87,7 @@ def weighted_mean(votes: Sequence[Vote], weights: Sequence[float]) -> float:
     "the seed's rule: priority-weighted mean, 0-priority only alone, p_max wins",
     attribution=PRIORITY,
     batch=weighted_batch,
+    walk=weighted_walk,
 )
 def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 of the seed with its two special cases (design §2).
@@ -130,6 +132,7 @@ def weighted(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     supersede=False,
     attribution=PRIORITY,
     batch=weighted_batch,
+    walk=weighted_walk,
 )
 def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 with lifetimes but without supersede: every live vote counts, several per
@@ -145,6 +148,7 @@ def weighted_accumulate(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     supersede=False,
     attribution=PRIORITY,
     batch=weighted_batch,
+    walk=weighted_walk,
 )
 def consume_once(live: Sequence[Vote], ctx: FuseContext) -> Fusion:
     """Equation 1 over the votes that arrived since the previous tick, each used once and

@@ -297,6 +297,149 @@ def weighted(start, rows, behavior, value, priority, include, p_max,
 
 
 @njit(cache=True)
+def weighted_every(ticks, sel, arrival, lifetime, behavior, value, priority, include, p_max,
+                   k, queue, qn, consume,
+                   raw, mode, n_live, winner, defer):  # fmt: skip
+    """``live_every`` and ``weighted`` in one pass, for the live sets without supersede.
+
+    Why a second form of ``weighted``: without supersede about five times as many votes are
+    live at a tick (30 here against 6), and the table form writes every tick's live rows
+    and reads them back, checks every held vote's lifetime and keeps seven accumulators per
+    vote. Here each tick reads the held votes in place, behavior by behavior then by arrival
+    (the summation order, as ``live_every`` writes them), and keeps per vote only what the
+    order-exact sums need: ``num += p*x`` and ``den += p``, for every vote: a vote of
+    priority ±0 adds ±0, which leaves sums that start at +0.0 as they are (they never
+    become -0.0), as ``weighted``, which skips it. So this form only serves priorities that
+    are >= 0 (a log's contract): a block that holds another (NaN, negative) is declined,
+    ``defer[0]`` set, and goes the table's way. What does not depend on the order (the
+    override's latest row, the positive values' min and max, the count; min and max keep the
+    first of equal values, in behavior order as in one pass) is kept per behavior and
+    recomputed only when its held votes change, and a behavior's held votes are checked for
+    expiry only once its earliest expiry has come. The plain mean of the fallback (no
+    positive priority) is a second pass over the same votes, at those ticks only. Selects,
+    not branches, where the outcome is random.
+
+    ``queue``, ``qn`` and ``k`` are the walker's, advanced exactly as ``live_every``
+    advances them; returns ``k`` and ``queue`` (grown if it had to)."""
+    n = ticks.shape[0]
+    nv = sel.shape[0]
+    nb = qn.shape[0]
+    never = np.iinfo(np.int64).max
+    first_exp = np.full(nb, never, dtype=np.int64)
+    dirty = np.ones(nb, dtype=np.bool_)
+    lo_b = np.empty(nb)
+    hi_b = np.empty(nb)
+    top_b = np.empty(nb, dtype=np.int64)
+    ok = True  # every held priority >= 0
+    for j in range(nb):
+        for q in range(qn[j]):
+            r = queue[j, q]
+            first_exp[j] = min(first_exp[j], arrival[r] + lifetime[r])
+            ok &= priority[r] >= 0.0
+    for i in range(n):
+        t = ticks[i]
+        while k < nv and arrival[sel[k]] <= t:
+            r = sel[k]
+            j = behavior[r]
+            if qn[j] == queue.shape[1]:
+                grown = np.empty((nb, 2 * queue.shape[1] + 16), dtype=np.int64)
+                grown[:, : queue.shape[1]] = queue
+                queue = grown
+            queue[j, qn[j]] = r
+            qn[j] += 1
+            first_exp[j] = min(first_exp[j], arrival[r] + lifetime[r])
+            ok &= priority[r] >= 0.0
+            dirty[j] = True
+            k += 1
+        m = 0
+        top = -1
+        num = 0.0
+        den = 0.0
+        lo = math.inf
+        hi = -math.inf
+        for j in range(nb):
+            h = qn[j]
+            if not consume and t >= first_exp[j]:  # some held vote has expired
+                held = 0
+                fe = never
+                for q in range(h):
+                    r = queue[j, q]
+                    e = arrival[r] + lifetime[r]
+                    queue[j, held] = r
+                    alive = t < e
+                    fe = min(fe, e) if alive else fe
+                    held += 1 if alive else 0
+                qn[j] = h = held
+                first_exp[j] = fe
+                dirty[j] = True
+            if h == 0 or not include[j]:
+                continue
+            if dirty[j]:
+                lj = math.inf
+                hj = -math.inf
+                tj = -1
+                for q in range(h):
+                    r = queue[j, q]
+                    p = priority[r]
+                    x = value[r]
+                    pos = p > 0.0
+                    lj = x if (pos & (x < lj)) else lj
+                    hj = x if (pos & (x > hj)) else hj
+                    tj = r if ((p == p_max) & (r > tj)) else tj
+                lo_b[j] = lj
+                hi_b[j] = hj
+                top_b[j] = tj
+                dirty[j] = False
+            m += h
+            for q in range(h):
+                r = queue[j, q]
+                p = priority[r]
+                num += p * value[r]
+                den += p
+            lo = lo_b[j] if lo_b[j] < lo else lo
+            hi = hi_b[j] if hi_b[j] > hi else hi
+            top = top_b[j] if top_b[j] > top else top
+        n_live[i] = m
+        winner[i] = -1
+        defer[i] = False
+        if m == 0:
+            mode[i] = IDLE
+            raw[i] = 0.0
+        elif top >= 0:
+            raw[i] = value[top]
+            mode[i] = OVERRIDE
+            winner[i] = behavior[top]
+        elif den > 0.0:
+            y = _bound(num / den, lo, hi)
+            raw[i] = y
+            mode[i] = FUSED
+            defer[i] = not _finite(y)
+        else:
+            s = 0.0
+            lo_a = math.inf
+            hi_a = -math.inf
+            for j in range(nb):
+                if include[j]:
+                    for q in range(qn[j]):
+                        x = value[queue[j, q]]
+                        s += x
+                        lo_a = x if x < lo_a else lo_a
+                        hi_a = x if x > hi_a else hi_a
+            y = _bound(s / m, lo_a, hi_a)
+            raw[i] = y
+            mode[i] = FALLBACK
+            defer[i] = not _finite(y)
+        if consume:  # each vote at one tick only
+            for j in range(nb):
+                qn[j] = 0
+                first_exp[j] = never
+                dirty[j] = True
+    if not ok and n:
+        defer[0] = True
+    return k, queue
+
+
+@njit(cache=True)
 def rate_normalized(start, rows, behavior, value, priority, include, p_max, nb,
                     raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.rate_normalized: special cases; each counted vote weighs p / (counted votes

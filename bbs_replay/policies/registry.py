@@ -48,12 +48,13 @@ def policy(
     supersede: bool | None = None,
     attribution: Any = None,
     batch: Any = None,
+    walk: Any = None,
 ) -> Callable[[F], F]:
     """Decorator form of :func:`register`."""
 
     def deco(fn: F) -> F:
         register(Policy(name, fn, summary, live_rule=live_rule, supersede=supersede,
-                        attribution=attribution, batch=batch))  # fmt: skip
+                        attribution=attribution, batch=batch, walk=walk))  # fmt: skip
         return fn
 
     return deco

@@ -118,7 +118,10 @@ def replay_batch(
     state: dict[str, Any] = {}
     for b0 in range(0, n, BLOCK_TICKS):
         b1 = min(n, b0 + BLOCK_TICKS)
-        fuse_block(policy, w.table(ticks[b0:b1]), include, state, col.block(b0, b1), col)
+        out = col.block(b0, b1)
+        if policy.walk is not None and policy.walk(w, ticks[b0:b1], include, state, out):
+            continue
+        fuse_block(policy, w.table(ticks[b0:b1]), include, state, out, col)
     return finish_all(policy.name, spec, ticks, col, "batch")
 
 
