@@ -99,12 +99,22 @@ class Policy:
         except BaseException as err:
             if is_stop(err):
                 raise
-            raise PolicyError(
-                f"policy {self.name!r} raised on effector {ctx.effector!r} at t={ctx.t_ns} ns: "
-                f"{describe(err)}"
-            ) from err
+            raise self.raised(err, ctx) from err
+        return self.answer(out, bool(live), ctx)
+
+    def raised(self, err: BaseException, ctx: FuseContext) -> PolicyError:
+        """The error of a ``fuse`` that raised ``err`` at ``ctx``'s tick (``run``'s)."""
+        return PolicyError(
+            f"policy {self.name!r} raised on effector {ctx.effector!r} at t={ctx.t_ns} ns: "
+            f"{describe(err)}"
+        )
+
+    def answer(self, out: object, any_live: bool, ctx: FuseContext) -> Fusion:
+        """``fuse``'s answer ``out`` at ``ctx``'s tick, normalized as ``run`` does (a
+        :class:`PolicyError` for one that is not valid); ``any_live``: whether a vote was
+        live."""
         if out is None:
-            return Fusion(None, Mode.IDLE) if not live else self._bad(ctx, "None")
+            return Fusion(None, Mode.IDLE) if not any_live else self._bad(ctx, "None")
         if not isinstance(out, Fusion):
             value = _finite(out)
             if value is None:

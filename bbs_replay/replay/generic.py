@@ -12,13 +12,18 @@
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import pairwise
+from types import NoneType
 
 import numpy as np
 
 from ..errors import PolicyError
 from ..fusion import FuseContext, Fusion, LiveSet, finish
+from ..interrupts import is_stop
 from ..policies import Policy
 from ..records import Mode, Reading
 from ..runlog import EffectorSpec
@@ -115,43 +120,131 @@ def replay_generic(
     Why it is written this way: with the bookkeeping compiled, what is left is Python's
     own cost per tick and per vote, so each vote becomes a :class:`Vote` once (only when
     it is live at some tick), a block's live sets are one flat list of votes that each
-    tick slices, and the answers are unpacked after the loop, not inside it."""
+    tick slices, the loop calls the policy's function and nothing else, and its answers
+    are checked after the loop, all at once where they are plain (``_answers``). The
+    cyclic garbage collector is paused meanwhile (:func:`collector_paused`)."""
     w = walker(votes, spec, p_max, policy, supersede)
     n = len(ticks)
     col = Collector(n, votes.names)
     built = np.zeros(len(votes), dtype=bool)
-    vote_of: list[Vote] = [None] * len(votes)  # type: ignore[list-item]  # filled below
+    vote_of = np.empty(len(votes), dtype=object)  # each vote's Vote, once built
     env = env or EffectorEnv()
     ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi,
                       config=env.config.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
-    run = policy.run
-    idle_fusion = Fusion(None, Mode.IDLE)
-    answers: list[Fusion] = []
+    fuse = policy.fuse
+    answers: list[object] = []
     add = answers.append
-    for b0 in range(0, n, BLOCK_TICKS):
-        table = w.table(ticks[b0 : b0 + BLOCK_TICKS])
-        need = np.unique(table.rows)
-        need = need[~built[need]]
-        built[need] = True
-        for r, v in zip(need.tolist(), votes.take(need, spec.name).to_votes(), strict=True):
-            vote_of[r] = v
-        flat = [vote_of[r] for r in table.rows.tolist()]
-        st = table.start.tolist()
-        for i, t in enumerate(table.ticks.tolist()):
-            ctx.t_ns = t
-            try:
-                add(run(flat[st[i] : st[i + 1]], ctx))
-            except PolicyError as err:
-                col.error(str(err))
-                add(idle_fusion)
-        col.out.n_live[b0 : b0 + len(table)] = np.diff(table.start)
-    values = [f.value for f in answers]
-    idle = np.fromiter((v is None for v in values), dtype=bool, count=n)
-    o = col.out
-    o.raw[:] = [0.0 if v is None else v for v in values] if idle.any() else values
-    o.mode[:] = [f.mode for f in answers]
-    winners = [None if f.value is None else f.winner for f in answers]
+    with collector_paused():
+        for b0 in range(0, n, BLOCK_TICKS):
+            table = w.table(ticks[b0 : b0 + BLOCK_TICKS])
+            rows = table.rows
+            if len(rows):  # the rows live for the first time: in [lo, hi]
+                lo, hi = int(rows.min()), int(rows.max()) + 1
+                before = built[lo:hi].copy()
+                built[rows] = True
+                need = lo + np.flatnonzero(built[lo:hi] & ~before)
+                vote_of[need] = votes.take(need, spec.name).to_votes()
+            flat = vote_of[rows].tolist()
+            st = table.start.tolist()
+            lives = [flat[i:j] for i, j in pairwise(st)]
+            for t, live in zip(table.ticks.tolist(), lives, strict=True):
+                ctx.t_ns = t
+                try:
+                    add(fuse(live, ctx))
+                except BaseException as err:
+                    if is_stop(err):
+                        raise
+                    add(_Raised(policy.raised(err, ctx)))
+            col.out.n_live[b0 : b0 + len(table)] = np.diff(table.start)
+        idle, winners = _answers(answers, policy, ctx, ticks, col)
     return finish_all(policy.name, spec, ticks, col, "generic", idle, winners)
+
+
+class _Raised:
+    """In the answers of ``replay_generic``'s loop: a tick whose policy raised."""
+
+    __slots__ = ("error",)
+
+    def __init__(self, error: PolicyError) -> None:
+        self.error = error
+
+
+def _answers(answers: list[object], policy: Policy, ctx: FuseContext, ticks: np.ndarray,
+             col: Collector) -> tuple[np.ndarray, list[str | None]]:  # fmt: skip
+    """The policy's answers, tick by tick, into ``col`` (value, mode; errors in tick
+    order), as :meth:`Policy.run` normalizes them: returns the ticks without a value and
+    the winners. Where every answer is a ``Fusion`` of a finite float (or of no value,
+    idle) with a ``Mode`` and a string winner or none, or every one a finite float, which
+    ``run`` returns as they are, they are checked all at once; otherwise each one goes
+    through :meth:`Policy.answer`."""
+    o = col.out
+    n = len(answers)
+    kinds = set(map(type, answers))
+    values: list[float | None]
+    if kinds == {float}:  # plain floats: FUSED, no winner
+        values = answers  # type: ignore[assignment]
+        if n and np.isfinite(np.array(values)).all():
+            o.raw[:] = values
+            o.mode[:] = int(Mode.FUSED)
+            return np.zeros(n, dtype=bool), [None] * n
+    elif kinds <= {Fusion}:
+        fusions: list[Fusion] = answers  # type: ignore[assignment]
+        values = [f.value for f in fusions]
+        modes = [f.mode for f in fusions]
+        names = [f.winner for f in fusions]
+        plain = (set(map(type, modes)) <= {Mode} and set(map(type, values)) <= {float, NoneType}
+                 and set(map(type, names)) <= {str, NoneType})  # fmt: skip
+        if plain:
+            mode = np.array(modes, dtype=np.int8)
+            if None in values:
+                idle = np.array([v is None for v in values], dtype=bool)
+                raw = np.array([0.0 if v is None else v for v in values])
+            else:
+                idle = np.zeros(n, dtype=bool)
+                raw = np.array(values, dtype=np.float64)
+            if np.isfinite(raw).all() and (mode[idle] == int(Mode.IDLE)).all():
+                o.raw[:], o.mode[:] = raw, mode
+                if not idle.any():
+                    return idle, names
+                return idle, [None if v is None else w for v, w in zip(values, names, strict=True)]
+    # anything else: one by one, as run() does
+    idle_fusion = Fusion(None, Mode.IDLE)
+    out: list[Fusion] = []
+    any_live = (o.n_live > 0).tolist()
+    for i, (a, t) in enumerate(zip(answers, ticks.tolist(), strict=True)):
+        if isinstance(a, _Raised):
+            col.error(str(a.error))
+            out.append(idle_fusion)
+            continue
+        ctx.t_ns = t
+        try:
+            out.append(policy.answer(a, any_live[i], ctx))
+        except PolicyError as err:
+            col.error(str(err))
+            out.append(idle_fusion)
+    values = [f.value for f in out]
+    idle = np.fromiter((v is None for v in values), dtype=bool, count=n)
+    o.raw[:] = [0.0 if v is None else v for v in values]
+    o.mode[:] = [f.mode for f in out]
+    return idle, [None if f.value is None else f.winner for f in out]
+
+
+@contextmanager
+def collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the ``with`` block (as it was after).
+
+    Why: the generic engine builds up to a million small objects (a ``Vote`` per live vote,
+    a list per tick, the answers), none in a reference cycle; with the collector on, each
+    of its passes walks every one of them built so far, which measured about half the
+    engine's time on a million votes. Anything a user's policy leaves in a cycle meanwhile
+    is collected at the next pass after the block."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def replay_live(
