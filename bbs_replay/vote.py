@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from .timeutil import MAX_NS
 
@@ -25,15 +26,7 @@ class Ballot:
     lifetime_ns: int
 
 
-@dataclass(frozen=True, slots=True)
-class Vote:
-    """A vote as the effector sees it, and as the log records it.
-
-    Live at tick ``t`` iff ``arrival_ns <= t < arrival_ns + lifetime_ns``. ``seq`` is the
-    agent-wide arrival sequence number: strictly increasing, it orders votes arriving at the
-    same time.
-    """
-
+class _VoteFields(NamedTuple):
     behavior: str
     effector: str
     value: float
@@ -43,6 +36,23 @@ class Vote:
     arrival_ns: int
     seq: int
 
+
+class Vote(_VoteFields):
+    """A vote as the effector sees it, and as the log records it.
+
+    Live at tick ``t`` iff ``arrival_ns <= t < arrival_ns + lifetime_ns``. ``seq`` is the
+    agent-wide arrival sequence number: strictly increasing, it orders votes arriving at the
+    same time.
+
+    Immutable, built as ``Vote(behavior, effector, value, priority, lifetime_ns, cast_ns,
+    arrival_ns, seq)`` (or by keywords); equal to another ``Vote`` of the same fields only,
+    hashable, not ordered. Why a tuple underneath (a named tuple, not a slotted dataclass):
+    the replayer's per-tick engines build up to a million of them, and a tuple is built in
+    one C call from its fields (:meth:`VoteArrays.to_votes`), about half the cost of
+    filling eight slots."""
+
+    __slots__ = ()
+
     @property
     def expires_ns(self) -> int:
         """First time at which the vote is no longer live."""
@@ -51,6 +61,24 @@ class Vote:
     def is_live(self, t_ns: int) -> bool:
         """Half-open lifetime: live at ``arrival_ns``, dead at ``arrival_ns + lifetime_ns``."""
         return self.arrival_ns <= t_ns < self.arrival_ns + self.lifetime_ns
+
+    # a record, not a sequence of numbers: equal only to a Vote, not ordered
+    def __eq__(self, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return tuple.__eq__(self, other)
+        return False if isinstance(other, tuple) else NotImplemented
+
+    def __ne__(self, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return tuple.__ne__(self, other)
+        return True if isinstance(other, tuple) else NotImplemented
+
+    __hash__ = tuple.__hash__
+
+    def __lt__(self, other: object) -> bool:
+        return NotImplemented
+
+    __le__ = __gt__ = __ge__ = __lt__
 
 
 def check_ballot(

@@ -143,7 +143,8 @@ def replay_generic(
                 before = built[lo:hi].copy()
                 built[rows] = True
                 need = lo + np.flatnonzero(built[lo:hi] & ~before)
-                vote_of[need] = votes.take(need, spec.name).to_votes()
+                vote_of[need] = np.fromiter(votes.take(need, spec.name).to_votes(), dtype=object,
+                                            count=len(need))  # (one object each: a Vote is a tuple)
             flat = vote_of[rows].tolist()
             st = table.start.tolist()
             lives = [flat[i:j] for i, j in pairwise(st)]

@@ -4,9 +4,8 @@ and behavior, with each effector's logged tick times. Every engine and analyzer 
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from itertools import repeat
 from typing import Any
 
@@ -109,31 +108,17 @@ class VoteArrays:
     def to_votes(self) -> list[Vote]:
         """The rows as :class:`Vote` objects, equal to ``Vote(...)`` built one by one.
 
-        Why a hand-written path: ``Vote`` is a frozen slotted dataclass, whose ``__init__``
-        sets each of its eight fields through ``object.__setattr__`` in Python, about 1.5 µs
-        a vote; the per-tick engines build up to a million of them. Here the objects are
-        made empty and each field's slot is filled for all of them by its descriptor, in C
-        loops (``map``): about 25% less."""
+        Why a hand-written path: the per-tick engines build up to a million of them; here
+        each is one tuple of its fields (zipped from the columns in C) made a ``Vote`` by
+        ``tuple.__new__``, in C loops (``map``), without ``Vote.__new__``'s Python call."""
         n = len(self)
-        out: list[Vote] = list(map(Vote.__new__, repeat(Vote, n)))
+        if not n:
+            return []
         names = np.array(self.names, dtype=object)
-        cols = {
-            "behavior": names[self.behavior].tolist() if n else [],
-            "effector": repeat(self.effector, n),
-            "value": self.value.tolist(),
-            "priority": self.priority.tolist(),
-            "lifetime_ns": self.lifetime_ns.tolist(),
-            "cast_ns": self.cast_ns.tolist(),
-            "arrival_ns": self.arrival_ns.tolist(),
-            "seq": self.seq.tolist(),
-        }
-        for name, col in cols.items():
-            deque(map(_SLOTS[name], out, col), maxlen=0)
-        return out
-
-
-#: each Vote field's slot setter (the descriptor: it bypasses the frozen ``__setattr__``)
-_SLOTS = {f.name: getattr(Vote, f.name).__set__ for f in fields(Vote)}
+        cols = (names[self.behavior].tolist(), [self.effector] * n, self.value.tolist(),
+                self.priority.tolist(), self.lifetime_ns.tolist(), self.cast_ns.tolist(),
+                self.arrival_ns.tolist(), self.seq.tolist())  # fmt: skip
+        return list(map(tuple.__new__, repeat(Vote, n), zip(*cols, strict=True)))
 
 
 def codes_of(col: pl.Series, names: list[str]) -> np.ndarray:
