@@ -123,42 +123,52 @@ def replay_generic(
     tick slices, the loop calls the policy's function and nothing else, and its answers
     are checked after the loop, all at once where they are plain (``_answers``). The
     cyclic garbage collector is paused meanwhile (:func:`collector_paused`)."""
-    w = walker(votes, spec, p_max, policy, supersede)
     n = len(ticks)
     col = Collector(n, votes.names)
-    built = np.zeros(len(votes), dtype=bool)
-    vote_of = np.empty(len(votes), dtype=object)  # each vote's Vote, once built
     env = env or EffectorEnv()
     ctx = FuseContext(0, p_max, spec.name, spec.lo, spec.hi,
                       config=env.config.get(policy.name, {}), ranks=env.ranks)  # fmt: skip
+    with collector_paused():
+        answers = _fuse_ticks(votes, ticks, spec, policy, p_max, supersede, ctx, col)
+        idle, winners = _answers(answers, policy, ctx, ticks, col)
+        del answers  # (freed before the collector is back: its next pass has less to walk)
+    return finish_all(policy.name, spec, ticks, col, "generic", idle, winners)
+
+
+def _fuse_ticks(votes: VoteArrays, ticks: np.ndarray, spec: EffectorSpec, policy: Policy,
+                p_max: float, supersede: bool, ctx: FuseContext,
+                col: Collector) -> list[object]:  # fmt: skip
+    """``replay_generic``'s loop: the policy's answer at every tick, as it returned it (a
+    :class:`_Raised` where it raised); the live counts into ``col``."""
+    w = walker(votes, spec, p_max, policy, supersede)
+    built = np.zeros(len(votes), dtype=bool)
+    vote_of = np.empty(len(votes), dtype=object)  # each vote's Vote, once built
     fuse = policy.fuse
     answers: list[object] = []
     add = answers.append
-    with collector_paused():
-        for b0 in range(0, n, BLOCK_TICKS):
-            table = w.table(ticks[b0 : b0 + BLOCK_TICKS])
-            rows = table.rows
-            if len(rows):  # the rows live for the first time: in [lo, hi]
-                lo, hi = int(rows.min()), int(rows.max()) + 1
-                before = built[lo:hi].copy()
-                built[rows] = True
-                need = lo + np.flatnonzero(built[lo:hi] & ~before)
-                vote_of[need] = np.fromiter(votes.take(need, spec.name).to_votes(), dtype=object,
-                                            count=len(need))  # (one object each: a Vote is a tuple)
-            flat = vote_of[rows].tolist()
-            st = table.start.tolist()
-            lives = [flat[i:j] for i, j in pairwise(st)]
-            for t, live in zip(table.ticks.tolist(), lives, strict=True):
-                ctx.t_ns = t
-                try:
-                    add(fuse(live, ctx))
-                except BaseException as err:
-                    if is_stop(err):
-                        raise
-                    add(_Raised(policy.raised(err, ctx)))
-            col.out.n_live[b0 : b0 + len(table)] = np.diff(table.start)
-        idle, winners = _answers(answers, policy, ctx, ticks, col)
-    return finish_all(policy.name, spec, ticks, col, "generic", idle, winners)
+    for b0 in range(0, len(ticks), BLOCK_TICKS):
+        table = w.table(ticks[b0 : b0 + BLOCK_TICKS])
+        rows = table.rows
+        if len(rows):  # the rows live for the first time: in [lo, hi]
+            lo, hi = int(rows.min()), int(rows.max()) + 1
+            before = built[lo:hi].copy()
+            built[rows] = True
+            need = lo + np.flatnonzero(built[lo:hi] & ~before)
+            vote_of[need] = np.fromiter(votes.take(need, spec.name).to_votes(), dtype=object,
+                                        count=len(need))  # (one object each: a Vote is a tuple)
+        flat = vote_of[rows].tolist()
+        st = table.start.tolist()
+        lives = [flat[i:j] for i, j in pairwise(st)]
+        for t, live in zip(table.ticks.tolist(), lives, strict=True):
+            ctx.t_ns = t
+            try:
+                add(fuse(live, ctx))
+            except BaseException as err:
+                if is_stop(err):
+                    raise
+                add(_Raised(policy.raised(err, ctx)))
+        col.out.n_live[b0 : b0 + len(table)] = np.diff(table.start)
+    return answers
 
 
 class _Raised:
