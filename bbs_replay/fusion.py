@@ -18,7 +18,7 @@ import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, NamedTuple, Protocol
 
 from .errors import ConfigError
 from .records import Mode, Reading
@@ -28,13 +28,37 @@ from .vote import Vote
 NAME_RE = re.compile(r"[a-z][a-z0-9_]*\Z")
 
 
-@dataclass(frozen=True, slots=True)
-class Fusion:
-    """A policy's answer for one tick. ``value`` is ``None`` only with mode ``IDLE``."""
-
+class _FusionFields(NamedTuple):
     value: float | None
     mode: Mode
     winner: str | None = None
+
+
+class Fusion(_FusionFields):
+    """A policy's answer for one tick: ``Fusion(value, mode, winner=None)``. ``value`` is
+    ``None`` only with mode ``IDLE``. Immutable; equal only to a ``Fusion`` of the same
+    fields, hashable, not ordered. A named tuple underneath (as :class:`Vote`): a policy
+    builds one a tick, a replay hundreds of thousands, and a tuple is cheaper to build than
+    a frozen dataclass."""
+
+    __slots__ = ()
+
+    def __eq__(self, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return tuple.__eq__(self, other)
+        return False if isinstance(other, tuple) else NotImplemented
+
+    def __ne__(self, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return tuple.__ne__(self, other)
+        return True if isinstance(other, tuple) else NotImplemented
+
+    __hash__ = tuple.__hash__
+
+    def __lt__(self, other: object) -> bool:
+        return NotImplemented
+
+    __le__ = __gt__ = __ge__ = __lt__
 
 
 @dataclass(slots=True)
