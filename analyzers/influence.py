@@ -10,6 +10,7 @@ right); the metrics then average over the ticks in the window ``[start, end)``.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -211,6 +212,7 @@ def rows_for(
 
 
 _STATS: dict[str, Any] = {}
+_STATS_LOCK = threading.Lock()
 
 
 def vote_stats(
@@ -221,6 +223,13 @@ def vote_stats(
     votes frame and window.)"""
     df = log.votes if votes is None else votes
     key = (id(df), window)
+    with _STATS_LOCK:  # the report's effectors run in threads (analyzers.report)
+        return _vote_stats(df, key, window, effector)
+
+
+def _vote_stats(
+    df: pl.DataFrame, key: tuple[int, Window], window: Window, effector: str
+) -> dict[str, dict[str, Any]]:
     if _STATS.get("key") != key:
         arr = df["arrival_ns"].to_numpy()  # sorted by (arrival_ns, seq)
         lo, hi = np.searchsorted(arr, [window.start_ns, window.end_ns], side="left")

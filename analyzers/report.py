@@ -10,7 +10,9 @@ from (what the HTML page plots: :mod:`analyzers.series`).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,7 +22,15 @@ from bbs_replay.replay import prepare
 from bbs_replay.runlog import RunLog
 
 from . import effector_stats as es
-from .influence import NS, EffectorInfluence, Window, analyze_effector, resolve_window, rows_for
+from .influence import (
+    NS,
+    EffectorInfluence,
+    Window,
+    analyze_effector,
+    resolve_window,
+    rows_for,
+    vote_stats,
+)
 from .mission import leg_rows, legs, mission
 from .seed_claim import seed_claim
 from .shapley import MAX_SHAPLEY
@@ -97,9 +107,28 @@ def analyze_report(
     live_results = {}
     results: dict[tuple[str, str], EffectorInfluence] = {}
     policy_errors: list[dict[str, Any]] = []
-    for eff in prep.specs:
+    def one_effector(eff: str) -> list[tuple[str, EffectorInfluence, list[Any], Any]]:
+        parts = []
         for p in pols:
             ei = analyze_effector(prep, eff, resolved[p], shapley=shapley)
+            parts.append((p, ei, rows_for(ei, log, window),
+                          es.effector_stats(ei, slot_table(prep, eff), window)))  # fmt: skip
+        return parts
+
+    # The effectors are independent and their heavy work is compiled kernels that release
+    # the GIL (live tables, Equation 1, Shapley values): on two cores they overlap. Only
+    # when every policy has a batch form, so that no user's Python policy runs in two
+    # threads at once; the results are taken in effector order, as if run one by one.
+    names = list(prep.specs)
+    threads = min(len(names), os.cpu_count() or 1)
+    if threads > 1 and all(resolved[p].batch is not None for p in pols):
+        vote_stats(log, names[0], window)  # the shared table, built once before the threads
+        with ThreadPoolExecutor(threads, thread_name_prefix="bbs-report") as pool:
+            per_effector = list(pool.map(one_effector, names))
+    else:
+        per_effector = [one_effector(eff) for eff in names]
+    for eff, parts in zip(names, per_effector, strict=True):
+        for p, ei, ei_rows, ei_stats in parts:
             if ei.tw.errors:
                 policy_errors.append({"effector": eff, "policy": p, "ticks": ei.tw.n,
                                       "errors": ei.tw.errors,
@@ -109,8 +138,8 @@ def analyze_report(
             if ei.shapley_note:
                 notes.append(ei.shapley_note)
             results[(eff, p)] = ei
-            rows += rows_for(ei, log, window)
-            eff_rows.append(es.effector_stats(ei, slot_table(prep, eff), window))
+            rows += ei_rows
+            eff_rows.append(ei_stats)
             if p == live:
                 live_results[eff] = ei
     known = {(e, r.tw.policy): r.tw for e, r in live_results.items() if prep.supersede}

@@ -20,7 +20,9 @@ under the three, side by side with the behaviors' rates, on the log's own votes 
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -73,9 +75,8 @@ def seed_claim(
     rows: list[dict[str, Any]] = []
     summary: list[dict[str, Any]] = []
     findings: list[str] = []
-    for eff in prep.specs:
-        stats = vote_stats(log, eff, window)
-        eff_rate = rates.get(eff)
+    def measures(eff: str) -> tuple[dict[str, dict[str, dict[str, float | None]]],
+                                    dict[str, float]]:  # fmt: skip
         per: dict[str, dict[str, dict[str, float | None]]] = {}
         idle: dict[str, float] = {}
         for pol in POLICIES:
@@ -83,18 +84,35 @@ def seed_claim(
                 prep_w if pol == "weighted" else prep, eff, pol, outputs=False
             )
             sel = window.mask(tw.ticks)
-            n = max(int(sel.sum()), 1)
+            n = max(int(np.count_nonzero(sel)), 1)
             cols = columns(sel)
-            pres = tw.live[:, cols].sum(axis=1) / n
+            npres = np.count_nonzero(tw.live[:, cols], axis=1)
+            pres = npres / n
             share = tw.weight[:, cols].sum(axis=1) / n
-            cnt = tw.count[:, cols].sum(axis=1)
-            npres = tw.live[:, cols].sum(axis=1)
-            idle[pol] = float((tw.count[:, cols].sum(axis=0) == 0).mean()) if sel.any() else 0.0
+            count = tw.count[:, cols]
+            cnt = count.sum(axis=1)
+            idle[pol] = float((count.sum(axis=0) == 0).mean()) if sel.any() else 0.0
             per[pol] = {
                 b: {"presence": float(pres[j]), "weight_share": float(share[j]),
                     "votes_per_tick": float(cnt[j] / npres[j]) if npres[j] else None}
                 for j, b in enumerate(tw.behaviors)
             }  # fmt: skip
+        return per, idle
+
+    # the effectors in threads, as in analyzers.report (the policies here are built-ins
+    # whose heavy work is compiled and releases the GIL); results in effector order
+    names = list(prep.specs)
+    if names:
+        vote_stats(log, names[0], window)  # the shared table, built once before the threads
+    threads = min(len(names), os.cpu_count() or 1)
+    if threads > 1:
+        with ThreadPoolExecutor(threads, thread_name_prefix="bbs-seed-claim") as pool:
+            done = list(pool.map(measures, names))
+    else:
+        done = [measures(eff) for eff in names]
+    for eff, (per, idle) in zip(names, done, strict=True):
+        stats = vote_stats(log, eff, window)
+        eff_rate = rates.get(eff)
         behaviors = list(per["weighted"])
         for b in behaviors:
             vs = stats.get(b, {})

@@ -27,7 +27,7 @@ def _bound(x, lo, hi):
     return x
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, weights, phi):
     """``phi[j, i]``: behavior ``j``'s Shapley value of the closeness game at tick ``i``
     (``w(S) = -|out(S) - out(all)|``); ``weights[s] = s! (n-s-1)! / n!``. ``fixed``: the

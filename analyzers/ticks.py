@@ -12,6 +12,7 @@ the live engine (``generic``).
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TypeVar
@@ -115,21 +116,26 @@ def on_slots(prep: Prepared, pol: Policy) -> bool:
 
 
 _TABLES: dict[str, object] = {}
+_TABLES_LOCK = threading.Lock()
 
 
 def _cached(prep: Prepared, key: tuple[object, ...], build: Callable[[], T]) -> T:
     """Tables kept for the latest prepared log: several analyses and policies use the same
     table, which depends on the votes, groups and ticks (and the live rule) only."""
     pkey = (id(prep.arrays), id(prep.groups), id(prep.ticks))
-    if _TABLES.get("key") != pkey:
-        _TABLES.clear()
-        _TABLES["key"] = pkey
-        _TABLES["refs"] = (prep.arrays, prep.groups, prep.ticks)  # keep the ids alive
-    tables = _TABLES.setdefault("tables", {})
-    assert isinstance(tables, dict)
-    if key not in tables:
-        tables[key] = build()
-    out: T = tables[key]
+    with _TABLES_LOCK:  # the report's effectors run in threads (analyzers.report)
+        if _TABLES.get("key") != pkey:
+            _TABLES.clear()
+            _TABLES["key"] = pkey
+            _TABLES["refs"] = (prep.arrays, prep.groups, prep.ticks)  # keep the ids alive
+        tables = _TABLES.setdefault("tables", {})
+        assert isinstance(tables, dict)
+        if key in tables:
+            found: T = tables[key]
+            return found
+    made = build()  # outside the lock: builds overlap; two of one key give the same table
+    with _TABLES_LOCK:
+        out: T = tables.setdefault(key, made)
     return out
 
 

@@ -195,3 +195,24 @@ def test_window_outside_the_log_or_empty_is_refused() -> None:
     assert w.start_ns == seconds(5) and w.end_ns <= seconds(10) + 1
     with pytest.raises(ConfigError, match="no effector"):
         influence(log, effectors=["nope"])
+
+
+def test_the_report_is_the_same_with_its_effectors_in_threads_or_one_by_one(
+    sim_log: RunLog, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import json
+    import os
+
+    from analyzers.report import build_report
+    from analyzers.ticks import _TABLES
+
+    def report(cores: int) -> str:
+        monkeypatch.setattr(os, "cpu_count", lambda: cores)
+        _TABLES.clear()  # nothing shared from the other run
+        rep = build_report(sim_log, policies=["plain_mean", "priority_wta"])
+        return json.dumps(rep, sort_keys=True, default=str)
+
+    assert len(sim_log.config.effectors) >= 2  # so that two threads run
+    one = report(1)
+    assert report(2) == one
+    assert report(2) == one

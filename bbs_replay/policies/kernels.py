@@ -30,7 +30,7 @@ EXACT = 2.0**52  # beyond this an int's float is no longer exact: defer to Pytho
 # --------------------------------------------------------------------------- live sets
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def live_supersede(ticks, sel, arrival, lifetime, behavior, k, slots, consume):
     """One slot per behavior: the newest arrived vote (``slots[j]``, a row or -1); live at
     ``t`` while ``t < arrival + lifetime`` (``consume``: at the first tick, then emptied).
@@ -66,7 +66,7 @@ def live_supersede(ticks, sel, arrival, lifetime, behavior, k, slots, consume):
     return start, rows[:e].copy(), k
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume, cap):
     """No supersede: every held vote that is live (``consume``: each vote at the first tick
     at or after its arrival, then dropped). ``queue[j, :qn[j]]`` are behavior ``j``'s held
@@ -118,7 +118,7 @@ def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume, c
     return start, rows[:e], k, queue
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def slot_fill(ticks, sel, arrival, lifetime, behavior, value, priority, val, pri, arr, src,
               live):  # fmt: skip
     """The dense slot table (``SlotTable``): per behavior row ``j`` and tick, the newest
@@ -239,7 +239,7 @@ def _bounded_values(buf, m, value):
 # --------------------------------------------------------------------------- Equation 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def weighted(start, rows, behavior, value, priority, include, p_max,
              raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.weighted (and weighted_accumulate, consume_once: the same rule). One pass
@@ -296,7 +296,7 @@ def weighted(start, rows, behavior, value, priority, include, p_max,
             defer[i] = not _finite(y)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def weighted_every(ticks, sel, arrival, lifetime, behavior, value, priority, include, p_max,
                    k, queue, qn, consume,
                    raw, mode, n_live, winner, defer):  # fmt: skip
@@ -439,7 +439,7 @@ def weighted_every(ticks, sel, arrival, lifetime, behavior, value, priority, inc
     return k, queue
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def rate_normalized(start, rows, behavior, value, priority, include, p_max, nb,
                     raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.rate_normalized: special cases; each counted vote weighs p / (counted votes
@@ -491,7 +491,7 @@ def rate_normalized(start, rows, behavior, value, priority, include, p_max, nb,
         defer[i] = not _finite(y)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decay(start, rows, behavior, value, priority, arrival, ticks, include, p_max,
           tau, raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin decay: special cases; weights p * exp(-(t - arrival) / tau); weighted_mean."""
@@ -541,7 +541,7 @@ def decay(start, rows, behavior, value, priority, arrival, ticks, include, p_max
 # --------------------------------------------------------------------------- other arbiters
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plain_mean(start, rows, behavior, value, include,
                raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.plain_mean_policy."""
@@ -580,7 +580,7 @@ def _mode_of(p, p_max):
     return FUSED if p > 0.0 else FALLBACK
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def priority_wta(start, rows, behavior, value, priority, include, p_max,
                  raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.priority_wta."""
@@ -601,7 +601,7 @@ def priority_wta(start, rows, behavior, value, priority, include, p_max,
         winner[i] = behavior[top]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def wta_incumbent(start, rows, behavior, value, priority, include, p_max, state,
                   raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.wta_incumbent; ``state[0]`` is the incumbent's behavior row (-1: none),
@@ -657,7 +657,7 @@ def _stable_order(xs, c, order):
         order[p + 1] = k
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def weighted_median(start, rows, behavior, value, priority, include, p_max,
                     raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin.weighted_median (``_median_picks``' value)."""
@@ -730,7 +730,7 @@ def _key_gt(a0, a1, a2, b0, b1, b2):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
          step0, sigma, max_cands, raw, mode, n_live, winner, defer):  # fmt: skip
     """builtin damn (``_damn_pick``' candidate): the grid ``k * step`` within 4 sigma of the
@@ -838,7 +838,7 @@ TABLE_PER_SIGMA = 64  # entries of the kernel table per sigma of distance
 TABLE_SIGMAS = 40  # beyond 40 sigma the kernel is exp(-800): 0.0 in doubles
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _kernel_table(sigma, inv2s2):
     """The kernel ``exp(-d^2 / 2 sigma^2)`` at the distances ``j * h`` (``h = sigma /
     TABLE_PER_SIGMA``), and ``1 / h``: ``tab[int(d / h)]`` bounds the kernel at any distance
@@ -885,7 +885,7 @@ def _better(sc, k1_, k2_, cc, b0, b1, b2, best_c):
     )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _damn_best(k0, k1, step, extra, ne, xs, ws, c, inv2s2, mean, tab, inv_h):
     """``_damn_pick``'s winner among the grid ``k * step`` (k0..k1) and the votes' values
     (``extra``, as the candidate set holds them): the candidate of largest key
@@ -946,7 +946,7 @@ def _damn_best(k0, k1, step, extra, ne, xs, ws, c, inv2s2, mean, tab, inv_h):
 # --------------------------------------------------------------------------- attribution
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def equation1_shares(start, rows, behavior, priority, p_max, live, count, weight, over, supp):
     """Equation 1's attribution over a live table (``attribution.PRIORITY``, every live
     vote counted): per behavior row and tick, whether it had a live vote, how many, its
