@@ -20,7 +20,9 @@ same messages always give the same chunks, and the same bytes, whatever the mach
 
 from __future__ import annotations
 
+import array
 import struct
+import sys
 import tempfile
 import time
 import zlib
@@ -31,8 +33,6 @@ from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
-    Chunk,
-    ChunkIndex,
     DataEnd,
     Footer,
     Header,
@@ -54,6 +54,7 @@ MESSAGE_HEADER = struct.Struct("<" + MESSAGE_HEADER_FORMAT)
 MESSAGE_HEADER_SIZE = MESSAGE_HEADER.size  # 31
 _pack_header = MESSAGE_HEADER.pack
 _MESSAGE = Opcode.MESSAGE
+_CHUNK, _CHUNK_INDEX = Opcode.CHUNK, Opcode.CHUNK_INDEX
 
 
 def _at(fmt: str, k: int) -> int:
@@ -85,6 +86,43 @@ COMPRESSIONS = ("zstd", "lz4", "none")
 def _end(rb: RecordBuilder) -> bytes:
     data: bytes = rb.end()  # type: ignore[no-untyped-call]
     return data
+
+
+_MESSAGE_INDEX = Opcode.MESSAGE_INDEX
+#: a MessageIndex record's head: opcode, length, channel id, byte length of the entries
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI").pack
+_CHUNK_HEAD = struct.Struct("<BQ" + CHUNK_HEAD.format[1:])  # + compression, records' length
+_CHUNK_INDEX_HEAD = struct.Struct("<BQQQQQI")
+_U32, _U64, _OFFSET = struct.Struct("<I").pack, struct.Struct("<Q").pack, struct.Struct("<HQ")
+_LITTLE = sys.byteorder == "little"
+
+
+def _chunk_head(start: int, end: int, size: int, crc: int, compression: str, n: int) -> bytes:
+    """A Chunk record up to its compressed records (``mcap.records.Chunk.write``'s bytes)."""
+    comp = compression.encode()
+    body = CHUNK_HEAD.size + 4 + len(comp) + 8 + n
+    return _CHUNK_HEAD.pack(_CHUNK, body, start, end, size, crc) + _U32(len(comp)) + comp + _U64(n)
+
+
+def _chunk_index(
+    start: int, end: int, offset: int, length: int, index_offsets: dict[int, int],
+    index_length: int, compression: str, compressed: int, uncompressed: int,
+) -> bytes:
+    """A ChunkIndex record (``mcap.records.ChunkIndex.write``'s bytes)."""
+    comp = compression.encode()
+    pairs = b"".join([_OFFSET.pack(c, o) for c, o in index_offsets.items()])
+    body = 8 * 4 + 4 + len(pairs) + 8 + 4 + len(comp) + 16
+    return b"".join((
+        _CHUNK_INDEX_HEAD.pack(_CHUNK_INDEX, body, start, end, offset, length, len(pairs)),
+        pairs, _U64(index_length), _U32(len(comp)), comp, _U64(compressed), _U64(uncompressed),
+    ))  # fmt: skip
+
+
+def _entries(flat: list[int]) -> bytes:
+    """A message index's (log time, offset) pairs as little-endian u64s."""
+    if _LITTLE:
+        return array.array("Q", flat).tobytes()
+    return struct.pack(f"<{len(flat)}Q", *flat)
 
 
 class ChunkedWriter:
@@ -240,6 +278,32 @@ class ChunkedWriter:
         elif not n & 15 or log_time >= self._next_check:
             self._check_wall(log_time)
 
+    def add_messages(self, log_time: int, records: list[tuple[int, bytes]]) -> None:
+        """``add_message(channel_id, log_time, log_time, data)`` for each ``(channel_id,
+        data)`` in turn (a world snapshot's few messages), the bookkeeping in one loop: the
+        same records, index entries and chunk closes as the calls one by one."""
+        for channel_id, data in records:
+            buf = self._buf
+            self._index[channel_id].extend((log_time, len(buf)))
+            buf += _pack_header(
+                _MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, log_time
+            )
+            buf += data
+            n = self._n_in_chunk = self._n_in_chunk + 1
+            if n == 1:
+                self._chunk_start = self._chunk_end = log_time
+            elif log_time > self._chunk_end:
+                self._chunk_end = log_time
+            elif log_time < self._chunk_start:
+                self._chunk_start = log_time
+            if len(buf) >= self.chunk_size:
+                self.close_chunk()
+            elif self._by_log_time:
+                if log_time - self._chunk_start >= self._interval_ns:
+                    self.close_chunk()
+            elif not n & 15 or log_time >= self._next_check:
+                self._check_wall(log_time)
+
     def _check_wall(self, log_time: int) -> None:
         # the wall clock is read every 16 messages only (it costs as much as the rest), and
         # whenever the log's own clock has moved on by the flush interval, so that a slow
@@ -257,44 +321,36 @@ class ChunkedWriter:
             return
         data = bytes(self._buf)
         compressed = self._compress(data) if self._compress is not None else data
-        chunk = Chunk(
-            message_start_time=self._chunk_start,
-            message_end_time=self._chunk_end,
-            uncompressed_size=len(data),
-            uncompressed_crc=zlib.crc32(data),
-            compression="" if self._compression == "none" else self._compression,
-            data=compressed,
-        )
-        chunk_offset = self._emit(chunk)
+        # Why written out with struct: ``mcap.records``' Chunk, MessageIndex and ChunkIndex
+        # classes write field by field through a BytesIO (about 40 µs of Python a chunk, a
+        # run's 125 chunks cost as much as zstd). These are the same bytes in the same order
+        # (``_chunk_head``, ``_chunk_index`` below; tests/test_log_bytes.py compares them with
+        # ``mcap.records``' on random values).
+        start, end = self._chunk_start, self._chunk_end
+        compression = "" if self._compression == "none" else self._compression
+        chunk_offset = self._pos
+        self._write(_chunk_head(start, end, len(data), zlib.crc32(data), compression,
+                                len(compressed)) + compressed)  # fmt: skip
         chunk_length = self._pos - chunk_offset
         index_start = self._pos
         offsets: dict[int, int] = {}
         parts = []
         pos = index_start
+        counts = self._counts
         for channel_id, flat in self._index.items():
-            n = len(flat) // 2
-            body = MESSAGE_INDEX_HEAD.pack(channel_id, 16 * n) + struct.pack(f"<{2 * n}Q", *flat)
-            rec = RECORD_HEADER.pack(Opcode.MESSAGE_INDEX, len(body)) + body
+            n = len(flat) >> 1
+            entries = _entries(flat)
+            rec = _MESSAGE_INDEX_HEAD(_MESSAGE_INDEX, 6 + 16 * n, channel_id, 16 * n) + entries
             offsets[channel_id] = pos
             pos += len(rec)
             parts.append(rec)
-            self._counts[channel_id] += n
+            counts[channel_id] += n
         self._write(b"".join(parts))
-        index = ChunkIndex(
-            message_start_time=self._chunk_start,
-            message_end_time=self._chunk_end,
-            chunk_start_offset=chunk_offset,
-            chunk_length=chunk_length,
-            message_index_offsets=offsets,
-            message_index_length=pos - index_start,
-            compression=chunk.compression,
-            compressed_size=len(compressed),
-            uncompressed_size=len(data),
-        )
-        index.write(self._rb)
         if self._chunk_index_store is None:
             self._chunk_index_store = tempfile.SpooledTemporaryFile(max_size=1 << 16)  # noqa: SIM115 - closed in finish()
-        self._chunk_index_store.write(_end(self._rb))
+        self._chunk_index_store.write(_chunk_index(
+            start, end, chunk_offset, chunk_length, offsets, pos - index_start, compression,
+            len(compressed), len(data)))  # fmt: skip
         self._chunk_count += 1
         self.message_count += self._n_in_chunk
         if self._t_min is None or self._chunk_start < self._t_min:

@@ -87,6 +87,7 @@ _ZERO_D = struct.pack("<d", 0.0)
 _BAD = object()  # a value the fast encoder leaves to upb
 _I64_LO, _I64_HI = -(1 << 63), 1 << 63
 _FLOAT_ONLY = {float}
+_SMALL_VARINTS = [bytes([i]) for i in range(128)]
 
 
 def _field_encoder(key: bytes, ftype: str) -> Any:
@@ -180,8 +181,8 @@ def _field_encoder(key: bytes, ftype: str) -> Any:
     return enc
 
 
-def _reading_encoder(fields: Mapping[str, str]) -> Any:
-    """A sensor reading's encoder (see above): ``data -> bytes``, or ``None`` for upb."""
+def _field_by_field(fields: Mapping[str, str]) -> Any:
+    """The general hand-written encoder: ``data -> bytes``, or ``None`` for upb."""
     from bbs_replay.layout import varint
 
     plan: list[tuple[str, Any]] = []
@@ -207,6 +208,101 @@ def _reading_encoder(fields: Mapping[str, str]) -> Any:
         return b"".join(out)
 
     return encode
+
+
+
+# Why a generated encoder on top: ``_field_by_field`` pays a loop step, a ``dict.get`` and a
+# closure call per declared field (about 2-3 µs a reading, 4,880 readings a default run).
+# ``_reading_encoder`` writes, from the declared fields, one straight-line function for the
+# common case: a plain dict holding every declared field, scalars of the exact types, every
+# double of an all-double sensor non-zero (then one ``struct.pack`` for the whole message).
+# Any other reading is handed, whole, to ``_field_by_field`` (which hands what it cannot
+# encode to upb), so the generated code never decides anything the general path would
+# decide differently: it writes the same bytes field by field, or defers.
+_INLINE = ("double", "repeated double", "int64", "bool")
+
+
+def _packer(heads: dict[int, tuple[bytes, Any]], key: bytes, n: int) -> tuple[bytes, Any]:
+    """The key and length of a packed field of ``n`` doubles, and their pack (cached)."""
+    from bbs_replay.layout import varint
+
+    h = heads[n] = (key + varint(8 * n), struct.Struct(f"<{n}d").pack)
+    return h
+
+
+def _reading_encoder(fields: Mapping[str, str]) -> Any:
+    """A sensor reading's encoder (see above): ``data -> bytes``, or ``None`` for upb."""
+    from bbs_replay.layout import varint
+
+    slow = _field_by_field(fields)
+    if not fields:
+        return slow
+    env: dict[str, Any] = {
+        "slow": slow, "F": _FLOAT_ONLY, "Z": _ZERO_D, "pd": struct.Struct("<d").pack,
+        "LO": _I64_LO, "HI": _I64_HI, "U": _U64, "SMALL": _SMALL_VARINTS, "vi": varint,
+        "mk": _packer, "BAD": _BAD, "KeyError": KeyError, "type": type, "float": float,
+        "int": int, "bool": bool, "list": list, "dict": dict, "set": set, "map": map,
+        "len": len,
+    }  # fmt: skip
+    names = list(fields)
+    lines = [
+        "def encode(data):",
+        f"    if type(data) is not dict or len(data) != {len(names)}:",
+        "        return slow(data)",
+        "    try:",
+    ]
+    lines += [f"        v{i} = data[{name!r}]" for i, name in enumerate(names)]
+    lines += ["    except KeyError:", "        return slow(data)"]
+    all_double = all(fields[n] == "double" for n in names)
+    for i, name in enumerate(names):
+        ftype = fields[name]
+        wire = 2 if ftype.startswith("repeated ") or ftype == "string" else (
+            1 if ftype == "double" else 0)  # fmt: skip
+        env[f"K{i}"] = varint((i + 1) << 3 | wire)
+        if ftype == "double":
+            lines += [f"    if type(v{i}) is not float:", "        return slow(data)"]
+            if not all_double:
+                lines += [f"    p{i} = pd(v{i})", f"    p{i} = K{i} + p{i} if p{i} != Z else b''"]
+        elif ftype == "repeated double":
+            env[f"H{i}"] = {}
+            lines += [
+                f"    if type(v{i}) is not list:", "        return slow(data)",
+                f"    if v{i}:",
+                f"        if [*map(type, v{i})].count(float) != len(v{i}):",
+                "            return slow(data)",
+                f"        h = H{i}.get(len(v{i})) or mk(H{i}, K{i}, len(v{i}))",
+                f"        p{i} = h[0] + h[1](*v{i})",
+                "    else:", f"        p{i} = b''",
+            ]  # fmt: skip
+        elif ftype == "int64":
+            lines += [
+                f"    if type(v{i}) is not int or not LO <= v{i} < HI:",
+                "        return slow(data)",
+                f"    p{i} = (K{i} + (SMALL[v{i}] if 0 < v{i} < 128 else vi(v{i} & U))) "
+                f"if v{i} else b''",
+            ]  # fmt: skip
+        elif ftype == "bool":
+            env[f"T{i}"] = env[f"K{i}"] + b"\x01"
+            lines += [
+                f"    if type(v{i}) is not bool:", "        return slow(data)",
+                f"    p{i} = T{i} if v{i} else b''",
+            ]  # fmt: skip
+        else:  # strings, repeated int64 and strings: the general field encoder, inline
+            env[f"E{i}"] = _field_encoder(env[f"K{i}"], ftype)
+            lines += [f"    p{i} = E{i}(v{i})", f"    if p{i} is BAD:", "        return None"]
+    if all_double:
+        env["PACK"] = struct.Struct("<" + "Bd" * len(names)).pack
+        keys = [env[f"K{i}"][0] for i in range(len(names))]
+        env.update({f"k{i}": k for i, k in enumerate(keys)})
+        cond = " and ".join(f"v{i}" for i in range(len(names)))
+        args = ", ".join(f"k{i}, v{i}" for i in range(len(names)))
+        lines += [f"    if {cond}:", f"        return PACK({args})"]
+        for i in range(len(names)):
+            lines += [f"    p{i} = pd(v{i})", f"    p{i} = K{i} + p{i} if p{i} != Z else b''"]
+    lines.append("    return b''.join((" + "".join(f"p{i}, " for i in range(len(names))) + "))")
+    exec("\n".join(lines), env)  # the source is built above from field positions and types
+    fn: Any = env["encode"]
+    return fn
 
 
 class _Guarded:
@@ -468,9 +564,15 @@ class McapRecorder(BaseSink):
         if w is None or enc is None:
             return
         channels = self._topic_ch
-        for topic, data in enc.encode(t_ns, snapshot):
-            cid = channels.get(topic)
-            w.add_message(self._world_channel(topic) if cid is None else cid, t_ns, t_ns, data)
+        messages = enc.encode(t_ns, snapshot)
+        try:
+            records = [(channels[topic], data) for topic, data in messages]
+        except KeyError:  # a new topic: its channel record goes just before its message
+            for topic, data in messages:
+                cid = channels.get(topic)
+                w.add_message(self._world_channel(topic) if cid is None else cid, t_ns, t_ns, data)
+        else:
+            w.add_messages(t_ns, records)
         self.counts["world"] += 1
         self.last_t_ns = t_ns
 

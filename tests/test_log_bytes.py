@@ -99,3 +99,81 @@ def test_hand_encoded_readings_are_upb_bytes() -> None:
         assert enc(data) == cls(**data).SerializeToString(), data
     for odd in ({"d": 1}, {"i": True}, {"x": 1.0}, {"rd": (1.0,)}, {"s": "\ud800"}, {"d": None}):
         assert enc(odd) is None, odd
+
+
+def test_generated_reading_encoders_are_upb_bytes() -> None:
+    """The generated straight-line encoders (every declared field present, an all-double
+    sensor packed at once) write upb's bytes too, and defer what they do not cover."""
+    import math
+    import random
+
+    from recorders.recorder import _reading_encoder
+    from recorders.schemas import SchemaSet
+
+    schemas = {
+        "mixed": {"d": "double", "i": "int64", "b": "bool", "s": "string",
+                  "rd": "repeated double", "ri": "repeated int64", "rs": "repeated string"},
+        "flat": {"x": "double", "y": "double", "z": "double"},
+        "lists": {"a": "repeated double", "b": "repeated double"},
+    }  # fmt: skip
+    sets = SchemaSet(schemas)
+    doubles = [0.0, -0.0, 1.5, -2.25, math.inf, math.nan, 1e-310, 5e300, 1, True, None]
+    ints = [0, 1, -1, 127, 128, -(2**63), 2**63 - 1, 300, 2**63, True, 1.0]
+    pools = {"double": doubles, "int64": ints, "bool": [True, False, 1],
+             "string": ["", "a", "é", "水", "\ud800", 1]}  # fmt: skip
+    rng = random.Random(23)
+    for sensor, fields in schemas.items():
+        cls = sets.message_class(sets.sensor_types[sensor])
+        enc = _reading_encoder(fields)
+        hits = 0
+        for _ in range(3000):
+            data: dict[str, object] = {}
+            for name, ftype in fields.items():
+                pool = pools[ftype.removeprefix("repeated ")]
+                clean = [x for x in pool if type(x) is {"double": float, "int64": int,
+                         "bool": bool, "string": str}[ftype.removeprefix("repeated ")]]  # fmt: skip
+                pick = pool if rng.random() < 0.1 else clean
+                if ftype.startswith("repeated "):
+                    data[name] = [rng.choice(pick) for _ in range(rng.randint(0, 5))]
+                else:
+                    data[name] = rng.choice(pick)
+            got = enc(data)
+            try:
+                want = cls(**data).SerializeToString()
+            except (TypeError, ValueError):
+                assert got is None, data
+                continue
+            assert got is None or got == want, data
+            hits += got is not None
+        assert hits > 500, (sensor, hits)  # the encoder, not upb, wrote most of them
+
+
+def test_hand_written_chunk_records_are_mcaps() -> None:
+    """The writer's Chunk and ChunkIndex records are ``mcap.records``' bytes."""
+    import random
+
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import Chunk, ChunkIndex
+
+    from recorders.mcapio import _chunk_head, _chunk_index
+
+    rng = random.Random(5)
+    for _ in range(200):
+        data = rng.randbytes(rng.randint(0, 40))
+        comp = rng.choice(["", "zstd", "lz4"])
+        t0, t1, size = (rng.randint(0, 2**64 - 1) for _ in range(3))
+        crc = rng.randint(0, 2**32 - 1)
+        rb = RecordBuilder()
+        Chunk(message_start_time=t0, message_end_time=t1, uncompressed_size=size,
+              uncompressed_crc=crc, compression=comp, data=data).write(rb)  # fmt: skip
+        assert _chunk_head(t0, t1, size, crc, comp, len(data)) + data == rb.end()
+        offsets = {
+            rng.randint(1, 65535): rng.randint(0, 2**64 - 1) for _ in range(rng.randint(0, 6))
+        }
+        args = [rng.randint(0, 2**64 - 1) for _ in range(5)]
+        ChunkIndex(
+            message_start_time=args[0], message_end_time=args[1], chunk_start_offset=args[2],
+            chunk_length=args[3], message_index_offsets=offsets, message_index_length=args[4],
+            compression=comp, compressed_size=size, uncompressed_size=t0,
+        ).write(rb)  # fmt: skip
+        assert _chunk_index(*args[:4], offsets, args[4], comp, size, t0) == rb.end()
