@@ -20,6 +20,7 @@ with ``mcap`` + ``mcap-protobuf-support`` alone.
 
 from __future__ import annotations
 
+import functools
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -135,12 +136,21 @@ def _message(spec: Message) -> descriptor_pb2.DescriptorProto:
 
 
 def file_proto(spec: ProtoFile) -> descriptor_pb2.FileDescriptorProto:
-    """The descriptor of a declared ``.proto`` file."""
+    """The descriptor of a declared ``.proto`` file (a fresh object each call)."""
+    return descriptor_pb2.FileDescriptorProto.FromString(_file_bytes(spec))
+
+
+# Every recorder registers the same format and Foxglove files (25 messages): building their
+# descriptors field by field cost about 1 ms a recording, as much as a hundred votes. The
+# serialized descriptor of each declared file is built once and parsed again per call.
+@functools.lru_cache(maxsize=64)
+def _file_bytes(spec: ProtoFile) -> bytes:
     fd = descriptor_pb2.FileDescriptorProto(name=spec.name, package=spec.package, syntax="proto3")
     fd.dependency.extend(spec.dependencies)
     for m in spec.messages:
         fd.message_type.append(_message(m))
-    return fd
+    data: bytes = fd.SerializeToString()
+    return data
 
 
 def _json_name(name: str) -> str:
