@@ -95,6 +95,8 @@ _CHUNK_HEAD = struct.Struct("<BQ" + CHUNK_HEAD.format[1:])  # + compression, rec
 _CHUNK_INDEX_HEAD = struct.Struct("<BQQQQQI")
 _U32, _U64, _OFFSET = struct.Struct("<I").pack, struct.Struct("<Q").pack, struct.Struct("<HQ")
 _LITTLE = sys.byteorder == "little"
+#: the earliest log time of an empty chunk: above every u64
+_NO_START = 1 << 64
 
 
 def _chunk_head(start: int, end: int, size: int, crc: int, compression: str, n: int) -> bytes:
@@ -158,7 +160,7 @@ class ChunkedWriter:
         self._buf = bytearray()
         self._index: dict[int, list[int]] = defaultdict(list)  # channel -> [t, off, t, off, ...]
         self._n_in_chunk = 0
-        self._chunk_start = 0
+        self._chunk_start = _NO_START
         self._chunk_end = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
@@ -180,6 +182,10 @@ class ChunkedWriter:
         self._pos = 0
         self._crc = 0  # of the data section, for DataEnd (crc32 runs at GB/s)
         self.finished = False
+        if self._by_log_time:  # a simulated run's writer: the lean bookkeeping (below)
+            self.add_record = self._add_record_log  # type: ignore[method-assign]
+            self.add_message = self._add_message_log  # type: ignore[method-assign]
+            self.add_messages = self._add_messages_log  # type: ignore[method-assign]
 
     # -- records outside chunks
     def _write(self, data: bytes) -> None:
@@ -304,6 +310,50 @@ class ChunkedWriter:
             elif not n & 15 or log_time >= self._next_check:
                 self._check_wall(log_time)
 
+    # With ``flush_clock="log"`` (every simulated run) a chunk closes on its size or on log
+    # time alone, so each message needs only its index entry, the chunk's earliest log time
+    # (``_chunk_start``, ``_NO_START`` while the chunk is empty) and those two tests; the
+    # message count and the latest log time are taken from the index when the chunk closes.
+    # The same closes as the general methods above, a few attribute updates less per message
+    # (15,000 messages a default run).
+    def _add_record_log(self, channel_id: int, log_time: int, record: bytes) -> None:
+        buf = self._buf
+        self._index[channel_id].extend((log_time, len(buf)))
+        buf += record
+        if log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if len(buf) >= self.chunk_size or log_time - self._chunk_start >= self._interval_ns:
+            self.close_chunk()
+
+    def _add_message_log(
+        self, channel_id: int, log_time: int, publish_time: int, data: bytes
+    ) -> None:
+        buf = self._buf
+        self._index[channel_id].extend((log_time, len(buf)))
+        buf += _pack_header(
+            _MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, publish_time
+        )
+        buf += data
+        if log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if len(buf) >= self.chunk_size or log_time - self._chunk_start >= self._interval_ns:
+            self.close_chunk()
+
+    def _add_messages_log(self, log_time: int, records: list[tuple[int, bytes]]) -> None:
+        index = self._index
+        for channel_id, data in records:
+            buf = self._buf
+            index[channel_id].extend((log_time, len(buf)))
+            buf += _pack_header(
+                _MESSAGE, MESSAGE_FIXED_BODY + len(data), channel_id, 0, log_time, log_time
+            )
+            buf += data
+            if log_time < self._chunk_start:
+                self._chunk_start = log_time
+            if len(buf) >= self.chunk_size or log_time - self._chunk_start >= self._interval_ns:
+                self.close_chunk()
+                index = self._index
+
     def _check_wall(self, log_time: int) -> None:
         # the wall clock is read every 16 messages only (it costs as much as the rest), and
         # whenever the log's own clock has moved on by the flush interval, so that a slow
@@ -316,7 +366,7 @@ class ChunkedWriter:
         """Close the open chunk (if it holds a message), write it with its message indexes,
         and flush the stream."""
         self._last_flush = time.monotonic()
-        if self._n_in_chunk == 0:
+        if not self._index:
             self._stream.flush()
             return
         data = bytes(self._buf)
@@ -326,7 +376,8 @@ class ChunkedWriter:
         # run's 125 chunks cost as much as zstd). These are the same bytes in the same order
         # (``_chunk_head``, ``_chunk_index`` below; tests/test_log_bytes.py compares them with
         # ``mcap.records``' on random values).
-        start, end = self._chunk_start, self._chunk_end
+        start = self._chunk_start
+        end = max([max(flat[::2]) for flat in self._index.values()])
         compression = "" if self._compression == "none" else self._compression
         chunk_offset = self._pos
         self._write(_chunk_head(start, end, len(data), zlib.crc32(data), compression,
@@ -337,6 +388,7 @@ class ChunkedWriter:
         parts = []
         pos = index_start
         counts = self._counts
+        n_messages = 0
         for channel_id, flat in self._index.items():
             n = len(flat) >> 1
             entries = _entries(flat)
@@ -345,6 +397,7 @@ class ChunkedWriter:
             pos += len(rec)
             parts.append(rec)
             counts[channel_id] += n
+            n_messages += n
         self._write(b"".join(parts))
         if self._chunk_index_store is None:
             self._chunk_index_store = tempfile.SpooledTemporaryFile(max_size=1 << 16)  # noqa: SIM115 - closed in finish()
@@ -352,13 +405,14 @@ class ChunkedWriter:
             start, end, chunk_offset, chunk_length, offsets, pos - index_start, compression,
             len(compressed), len(data)))  # fmt: skip
         self._chunk_count += 1
-        self.message_count += self._n_in_chunk
-        if self._t_min is None or self._chunk_start < self._t_min:
-            self._t_min = self._chunk_start
-        self._t_max = max(self._t_max, self._chunk_end)
+        self.message_count += n_messages
+        if self._t_min is None or start < self._t_min:
+            self._t_min = start
+        self._t_max = max(self._t_max, end)
         self._buf = bytearray()
         self._index = defaultdict(list)
         self._n_in_chunk = 0
+        self._chunk_start = _NO_START
         self._stream.flush()
 
     def finish(self) -> None:
