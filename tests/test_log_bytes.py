@@ -177,3 +177,41 @@ def test_hand_written_chunk_records_are_mcaps() -> None:
             compression=comp, compressed_size=size, uncompressed_size=t0,
         ).write(rb)  # fmt: skip
         assert _chunk_index(*args[:4], offsets, args[4], comp, size, t0) == rb.end()
+
+
+def test_the_log_clock_writer_writes_what_the_general_one_writes() -> None:
+    """A simulated run's writer keeps less per message (``ChunkedWriter._add_*_log``); with
+    closes by size and by hand only, it writes the general (wall clock) writer's bytes."""
+    import io
+    import random
+
+    from recorders.mcapio import MESSAGE_HEADER, ChunkedWriter
+
+    for trial in range(60):
+        outs = []
+        for clock in ("log", "wall"):
+            r = random.Random(trial)
+            f = io.BytesIO()
+            w = ChunkedWriter(
+                f, compression=r.choice(["zstd", "none"]), flush_clock=clock,
+                chunk_size=r.choice([1024, 3000, 1 << 20]), flush_interval_s=1e12,
+            )  # fmt: skip
+            w.start("bbs", "test")
+            sid = w.add_schema("s", "protobuf", b"x")
+            chans = [w.add_channel(f"/t{i}", "protobuf", sid) for i in range(4)]
+            t = 10**9
+            for _ in range(r.randint(0, 400)):
+                t += r.choice([0, 1, 10**6, -(10**3)])
+                c, data = r.choice(chans), r.randbytes(r.randint(0, 200))
+                op = r.random()
+                if op < 0.4:
+                    w.add_message(c, t, t + 1, data)
+                elif op < 0.7:
+                    w.add_record(c, t, MESSAGE_HEADER.pack(5, 22 + len(data), c, 0, t, t) + data)
+                else:
+                    w.add_messages(t, [(c, data), (r.choice(chans), data[:9])])
+                if r.random() < 0.01:
+                    w.close_chunk()
+            w.finish()
+            outs.append(f.getvalue())
+        assert outs[0] == outs[1], trial
