@@ -15,7 +15,11 @@ runs this script there and here alternately, ``--rounds`` times each, in fresh p
 prints each side's medians and the ratio: the before/after in one run. Each figure is also
 given by the process's CPU time (steadier than the wall clock when other jobs share the
 machine; the targets are the wall clock's). ``--memory`` prints
-the recorder's peak memory for runs of 1, 16 and 64 simulated minutes instead.
+the recorder's peak memory for runs of 1, 16 and 64 simulated minutes instead. ``--floor``
+prints, by CPU time, what a recorded run's share would be for sinks that do less than a
+recorder can: a sink that does nothing, and one that only packs each call's raw values into a
+buffer (``struct``, the recorder's own reading encoders, the snapshot's floats) and compresses
+it every simulated second, with no MCAP framing, no index and no world messages.
 """
 
 from __future__ import annotations
@@ -100,6 +104,81 @@ def recording_memory(lengths_s: tuple[int, ...] = (60, 960, 3840)) -> None:
                   f"{extra:.2f} MB above the run without a recorder")  # fmt: skip
 
 
+def floor(scenario: str, seeds: int, policy: str, rounds: int) -> None:
+    """The share of a recorded run's CPU time taken by sinks that do less than a recorder
+    (see the module's docstring): how low any recorder called once per record can go."""
+    import struct
+    import zlib
+
+    import zstandard
+
+    from bbs_replay import BaseSink
+    from bbs_replay.runlog import SensorSpec, parse_components
+    from bbs_replay.sim import build, load_scenario, simulate
+    from recorders.recorder import McapRecorder, _reading_encoder
+
+    vote_pack = struct.Struct("<ddqqqq").pack
+    output_pack = struct.Struct("<dBIBq").pack
+    boat_pack, mover_pack = struct.Struct("<5d").pack, struct.Struct("<3d").pack
+    compress = zstandard.ZstdCompressor(level=1).compress
+
+    class Pack(BaseSink):
+        def start(self, run: Any) -> None:
+            self.buf, self.t0 = bytearray(), 0
+            specs = parse_components(run.agent, "agent")
+            self.enc = {
+                c.name: _reading_encoder(dict(c.fields)) for c in specs if isinstance(c, SensorSpec)
+            }
+
+        def _tick(self, t: int) -> None:
+            if t - self.t0 >= 1_000_000_000:
+                data = bytes(self.buf)
+                compress(data)
+                zlib.crc32(data)
+                self.buf, self.t0 = bytearray(), t
+
+        def vote(self, v: Any) -> None:
+            self.buf += vote_pack(v.value, v.priority, v.lifetime_ns, v.cast_ns, v.arrival_ns,
+                                  v.seq)  # fmt: skip
+            self._tick(v.arrival_ns)
+
+        def output(self, o: Any) -> None:
+            self.buf += output_pack(o.value, o.mode, o.n_live, o.clamped, o.t_ns)
+            self._tick(o.t_ns)
+
+        def reading(self, r: Any) -> None:
+            self.buf += self.enc[r.sensor](r.data) or b""
+            self._tick(r.t_ns)
+
+        def world(self, t: int, snap: Any) -> None:
+            b = snap["boat"]
+            self.buf += boat_pack(b["x"], b["y"], b["heading"], b["speed"], b["yaw_rate"])
+            for m in snap["movers"]:
+                self.buf += mover_pack(m["x"], m["y"], m["radius"])
+
+    sc = load_scenario(scenario)
+    geometry = build(sc).world.geometry()
+    labels = ("no sink", "BaseSink", "packing sink", "McapRecorder")
+    cpu = dict.fromkeys(labels, 0.0)
+    with tempfile.TemporaryDirectory() as d:
+        simulate(sc, seed=0, policy=policy)
+        for _ in range(rounds):
+            for seed in range(seeds):
+                for label in labels:
+                    sinks: list[Any] = {
+                        "no sink": [], "BaseSink": [BaseSink()], "packing sink": [Pack()],
+                        "McapRecorder": [McapRecorder(Path(d) / "f.mcap", geometry=geometry)],
+                    }[label]  # fmt: skip
+                    c0 = time.process_time()
+                    simulate(sc, seed=seed, policy=policy, sinks=sinks)
+                    cpu[label] += time.process_time() - c0
+    n = rounds * seeds
+    for label in labels:
+        extra = (cpu[label] - cpu["no sink"]) / n
+        print(f"{label:>13}: {cpu[label] / n * 1000:6.1f} ms of CPU a run, {extra * 1000:+6.1f} ms "
+              f"over no sink: share {extra / (cpu[label] / n):.1%}")  # fmt: skip
+
+
 def show(r: dict[str, Any], prefix: str = "") -> None:
     for label, wall in r["wall"].items():
         print(
@@ -120,10 +199,14 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--baseline", type=Path, default=None, help="another checkout to compare")
     ap.add_argument("--memory", action="store_true", help="the recorder's memory by run length")
+    ap.add_argument("--floor", action="store_true", help="shares of sinks doing less (CPU)")
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.memory:
         recording_memory()
+        return
+    if args.floor:
+        floor(args.scenario, args.seeds, args.policy, args.rounds)
         return
     if args.json:
         print(json.dumps(measure(args.scenario, args.seeds, args.policy)))
