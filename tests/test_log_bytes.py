@@ -208,8 +208,10 @@ def test_the_log_clock_writer_writes_what_the_general_one_writes() -> None:
                     w.add_message(c, t, t + 1, data)
                 elif op < 0.7:
                     w.add_record(c, t, MESSAGE_HEADER.pack(5, 22 + len(data), c, 0, t, t) + data)
-                else:
+                elif op < 0.95:
                     w.add_messages(t, [(c, data), (r.choice(chans), data[:9])])
+                else:  # nothing, or data that is not bytes
+                    w.add_messages(t, [(c, bytearray(data))] if op < 0.98 else [])
                 if r.random() < 0.01:
                     w.close_chunk()
             w.finish()
