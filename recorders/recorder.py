@@ -210,7 +210,6 @@ def _field_by_field(fields: Mapping[str, str]) -> Any:
     return encode
 
 
-
 # Why a generated encoder on top: ``_field_by_field`` pays a loop step, a ``dict.get`` and a
 # closure call per declared field (about 2-3 µs a reading, 4,880 readings a default run).
 # ``_reading_encoder`` writes, from the declared fields, one straight-line function for the
@@ -219,9 +218,6 @@ def _field_by_field(fields: Mapping[str, str]) -> Any:
 # Any other reading is handed, whole, to ``_field_by_field`` (which hands what it cannot
 # encode to upb), so the generated code never decides anything the general path would
 # decide differently: it writes the same bytes field by field, or defers.
-_INLINE = ("double", "repeated double", "int64", "bool")
-
-
 def _packer(heads: dict[int, tuple[bytes, Any]], key: bytes, n: int) -> tuple[bytes, Any]:
     """The key and length of a packed field of ``n`` doubles, and their pack (cached)."""
     from bbs_replay.layout import varint
@@ -268,8 +264,7 @@ def _reading_encoder(fields: Mapping[str, str]) -> Any:
             lines += [
                 f"    if type(v{i}) is not list:", "        return slow(data)",
                 f"    if v{i}:",
-                f"        if [*map(type, v{i})].count(float) != len(v{i}):",
-                "            return slow(data)",
+                f"        if set(map(type, v{i})) != F:", "            return slow(data)",
                 f"        h = H{i}.get(len(v{i})) or mk(H{i}, K{i}, len(v{i}))",
                 f"        p{i} = h[0] + h[1](*v{i})",
                 "    else:", f"        p{i} = b''",
@@ -565,14 +560,16 @@ class McapRecorder(BaseSink):
             return
         channels = self._topic_ch
         messages = enc.encode(t_ns, snapshot)
-        try:
-            records = [(channels[topic], data) for topic, data in messages]
-        except KeyError:  # a new topic: its channel record goes just before its message
-            for topic, data in messages:
+        records = None
+        if type(messages) is list:  # every topic known: the messages added in one call
+            with contextlib.suppress(KeyError, TypeError):
+                records = [(channels[topic], data) for topic, data in messages]
+        if records is not None:
+            w.add_messages(t_ns, records)
+        else:  # a new topic (its channel record goes just before its message), or any other
+            for topic, data in messages:  # iterable or odd topic: one by one, as it comes
                 cid = channels.get(topic)
                 w.add_message(self._world_channel(topic) if cid is None else cid, t_ns, t_ns, data)
-        else:
-            w.add_messages(t_ns, records)
         self.counts["world"] += 1
         self.last_t_ns = t_ns
 
