@@ -217,3 +217,37 @@ def test_the_log_clock_writer_writes_what_the_general_one_writes() -> None:
             w.finish()
             outs.append(f.getvalue())
         assert outs[0] == outs[1], trial
+
+
+def test_a_world_codec_yielding_its_messages_records_the_same_bytes(tmp_path: Path) -> None:
+    """The recorder adds a snapshot's messages in one call when the codec returns a list of
+    known topics; a codec that yields them (any iterable) goes one by one: the same file."""
+    import io
+    from typing import Any
+
+    from bbs_replay.worlds.canal import CODEC, CanalCodec
+
+    class Yielding(CanalCodec):
+        def encoder(self, message_class: Any) -> Any:
+            inner = CODEC.encoder(message_class)
+
+            class Enc:
+                def scene(self, t_ns: int, geometry: Any) -> Any:
+                    return inner.scene(t_ns, geometry)
+
+                def encode(self, t_ns: int, snapshot: Any) -> Any:
+                    yield from inner.encode(t_ns, snapshot)
+
+            return Enc()
+
+    files = []
+    for codec in (CODEC, Yielding()):
+        setup = build(load_scenario("harder"), seed=3)
+        f = io.BytesIO()
+        rec = McapRecorder(f, geometry=setup.world.geometry(), world=codec)
+        setup.agent.run(
+            20_000_000_000, seed=setup.seed, sinks=[rec], world=setup.world,
+            physics_period_ns=setup.physics_period_ns, scenario=setup.scenario.text,
+        )  # fmt: skip
+        files.append(f.getvalue())
+    assert files[0] == files[1]
