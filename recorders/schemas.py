@@ -103,7 +103,7 @@ WORLD_STATE = canal.WORLD_STATE.full_name
 POSE_IN_FRAME = foxglove.POSE_IN_FRAME.full_name
 SCENE_UPDATE = foxglove.SCENE_UPDATE.full_name
 
-_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")  # fullmatch: "$" would let "x\n" through
 _SENSOR_TYPES = {
     "double": ("double", ""),
     "int64": ("int64", ""),
@@ -172,7 +172,7 @@ def sensor_file(sensor: str, fields: Mapping[str, str]) -> descriptor_pb2.FileDe
     """``bbs/v1/sensors/<sensor>.proto`` with message ``bbs.v1.sensors.<Name>``."""
     specs: list[tuple[str, int, str, str]] = []
     for i, (fname, ftype) in enumerate(fields.items()):
-        if not _IDENT.match(fname):
+        if not _IDENT.fullmatch(fname):
             raise ConfigError(f"sensor {sensor!r}: field name {fname!r} is not an identifier")
         if ftype not in _SENSOR_TYPES:
             raise ConfigError(f"sensor {sensor!r}: field {fname!r} has unknown type {ftype!r}")

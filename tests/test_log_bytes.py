@@ -8,6 +8,8 @@ import multiprocessing
 import threading
 from pathlib import Path
 
+import pytest
+
 from bbs_replay.sim import build, load_scenario
 from recorders.recorder import McapRecorder
 
@@ -251,3 +253,12 @@ def test_a_world_codec_yielding_its_messages_records_the_same_bytes(tmp_path: Pa
         )  # fmt: skip
         files.append(f.getvalue())
     assert files[0] == files[1]
+
+
+@pytest.mark.parametrize("name", ["x\n", "1x", "a-b", "", "x y", 'x"', "é"])
+def test_a_sensor_field_name_that_is_not_an_identifier_is_refused(name: str) -> None:
+    from bbs_replay.errors import ConfigError
+    from recorders.schemas import SchemaSet
+
+    with pytest.raises(ConfigError, match="is not an identifier"):
+        SchemaSet({"probe": {name: "double"}})
