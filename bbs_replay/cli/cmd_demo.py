@@ -47,6 +47,9 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
     builtin = [p.name for p in available() if p.fuse.__module__.startswith("bbs_replay.")]
     policies = [scenario.policy] + [p for p in builtin if p != scenario.policy]
 
+    if _first_compile():
+        click.echo("(the first run in this environment builds the compiled kernels: about "
+                   "30 s more; they are cached for every later command)", err=True)  # fmt: skip
     click.secho("1. record", bold=True)
     setup = build(scenario, seed=seed)
     with stop_on_signals() as flag:
@@ -60,6 +63,19 @@ def demo_cmd(out_dir: Path, seed: int | None) -> None:
         # the log is whole: from here on a signal stops the demo at once (exit 128 + signum)
         flag.raise_on_signal()
         _rest(scenario, seed, summary, mcap_path, rrd_path, policies, t_start)
+
+
+def _first_compile(cache: Path | None = None) -> bool:
+    """Whether numba's cache beside the package (or ``cache``) holds no replay kernel yet,
+    so that this run compiles them; unknown, and so False, when ``NUMBA_CACHE_DIR`` puts
+    the cache elsewhere."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return False
+    if cache is None:
+        cache = Path(__file__).resolve().parents[1] / "policies" / "__pycache__"
+    return not any(cache.glob("kernels.*.nbi"))
 
 
 def _rest(
