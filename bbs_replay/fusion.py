@@ -22,7 +22,7 @@ from typing import Any, Literal, NamedTuple, Protocol
 
 from .errors import ConfigError
 from .records import Mode, Reading
-from .vote import Vote
+from .vote import RecordTuple, Vote
 
 #: the names of components and policies (design §3)
 NAME_RE = re.compile(r"[a-z][a-z0-9_]*\Z")
@@ -34,7 +34,7 @@ class _FusionFields(NamedTuple):
     winner: str | None = None
 
 
-class Fusion(_FusionFields):
+class Fusion(RecordTuple, _FusionFields):
     """A policy's answer for one tick: ``Fusion(value, mode, winner=None)``. ``value`` is
     ``None`` only with mode ``IDLE``. Immutable; equal only to a ``Fusion`` of the same
     fields, hashable, not ordered. A named tuple underneath (as :class:`Vote`): a policy
@@ -42,23 +42,6 @@ class Fusion(_FusionFields):
     a frozen dataclass."""
 
     __slots__ = ()
-
-    def __eq__(self, other: object) -> bool:
-        if other.__class__ is self.__class__:
-            return tuple.__eq__(self, other)
-        return False if isinstance(other, tuple) else NotImplemented
-
-    def __ne__(self, other: object) -> bool:
-        if other.__class__ is self.__class__:
-            return tuple.__ne__(self, other)
-        return True if isinstance(other, tuple) else NotImplemented
-
-    __hash__ = tuple.__hash__
-
-    def __lt__(self, other: object) -> bool:
-        return NotImplemented
-
-    __le__ = __gt__ = __ge__ = __lt__
 
 
 @dataclass(slots=True)

@@ -26,6 +26,31 @@ class Ballot:
     lifetime_ns: int
 
 
+class RecordTuple(tuple):  # type: ignore[type-arg]
+    """The comparisons of a record kept in a named tuple (:class:`Vote`, ``Fusion``): equal
+    only to a record of its own class with equal fields, hashable, not ordered, never equal
+    to a plain tuple. Put first among the bases, before the named tuple of the fields."""
+
+    __slots__ = ()
+
+    def __eq__(self, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return tuple.__eq__(self, other)
+        return False if isinstance(other, tuple) else NotImplemented
+
+    def __ne__(self, other: object) -> bool:
+        if other.__class__ is self.__class__:
+            return tuple.__ne__(self, other)
+        return True if isinstance(other, tuple) else NotImplemented
+
+    __hash__ = tuple.__hash__
+
+    def __lt__(self, other: object) -> bool:
+        return NotImplemented
+
+    __le__ = __gt__ = __ge__ = __lt__
+
+
 class _VoteFields(NamedTuple):
     behavior: str
     effector: str
@@ -37,7 +62,7 @@ class _VoteFields(NamedTuple):
     seq: int
 
 
-class Vote(_VoteFields):
+class Vote(RecordTuple, _VoteFields):
     """A vote as the effector sees it, and as the log records it.
 
     Live at tick ``t`` iff ``arrival_ns <= t < arrival_ns + lifetime_ns``. ``seq`` is the
@@ -61,24 +86,6 @@ class Vote(_VoteFields):
     def is_live(self, t_ns: int) -> bool:
         """Half-open lifetime: live at ``arrival_ns``, dead at ``arrival_ns + lifetime_ns``."""
         return self.arrival_ns <= t_ns < self.arrival_ns + self.lifetime_ns
-
-    # a record, not a sequence of numbers: equal only to a Vote, not ordered
-    def __eq__(self, other: object) -> bool:
-        if other.__class__ is self.__class__:
-            return tuple.__eq__(self, other)
-        return False if isinstance(other, tuple) else NotImplemented
-
-    def __ne__(self, other: object) -> bool:
-        if other.__class__ is self.__class__:
-            return tuple.__ne__(self, other)
-        return True if isinstance(other, tuple) else NotImplemented
-
-    __hash__ = tuple.__hash__
-
-    def __lt__(self, other: object) -> bool:
-        return NotImplemented
-
-    __le__ = __gt__ = __ge__ = __lt__
 
 
 def check_ballot(
