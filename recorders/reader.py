@@ -434,11 +434,12 @@ class _Loader:
         return at, dict(zip(strs, sidx, strict=True)), bad, log_t, pub_t
 
     def _generic(self, batch: Batch, c: int, off: int) -> Any:
-        """The message of the record at ``off``, by the generic decoder."""
+        """The message of the record at ``off``, by the generic decoder, as a ``_Fields``."""
         (length,) = struct.unpack_from("<Q", batch.raw, off + MESSAGE_LENGTH_AT)
-        return self.decoder(c)(
+        msg = self.decoder(c)(
             bytes(batch.raw[off + MESSAGE_DATA_AT : off + RECORD_HEADER_SIZE + length])
         )
+        return _Fields(msg, self.s.path, self.s.channels[c].topic)
 
     def _times(
         self, what: str, own: np.ndarray, log_t: np.ndarray, cast: np.ndarray | None,
@@ -703,10 +704,36 @@ _OUTPUT_SLOTS = [
 _KIND_CODES = {
     "f64": wirekernel.F64, "f32": wirekernel.F32, "varint": wirekernel.VARINT,
     "uvarint": wirekernel.UVARINT, "varint32": wirekernel.VARINT32,
-    "zigzag": wirekernel.ZIGZAG, "u64": wirekernel.U64, "i64": wirekernel.I64,
+    "zigzag": wirekernel.ZIGZAG, "uvarint32": wirekernel.UVARINT32,
+    "zigzag32": wirekernel.ZIGZAG32, "u64": wirekernel.U64, "i64": wirekernel.I64,
     "u32": wirekernel.U32, "i32": wirekernel.I32, "bool": wirekernel.BOOL,
     "bytes": wirekernel.BYTES,
 }  # fmt: skip
+
+
+class _Fields:
+    """A message of the generic decoder, read as the bulk pass reads it: a field the
+    producer's schema leaves out reads as its default (proto3's: 0, "", False; the times
+    then come from the record, as docs/log-format.md says), and an integer that does not
+    fit the log's int64 columns (a uint64 of 2**63 or more) is a one-line error naming it."""
+
+    __slots__ = ("_msg", "_path", "_topic")
+
+    def __init__(self, msg: Any, path: Any, topic: str) -> None:
+        self._msg, self._path, self._topic = msg, path, topic
+
+    def __getattr__(self, name: str) -> Any:
+        value = getattr(self._msg, name, _DEFAULTS.get(name, 0))
+        if isinstance(value, int) and not isinstance(value, bool) and not (
+            -(2**63) <= value < 2**63
+        ):  # fmt: skip
+            raise LogError(f"{self._path}: {self._topic}: {name} = {value} does not fit the "
+                           "log's 64-bit signed integers")  # fmt: skip
+        return value
+
+
+_DEFAULTS: dict[str, Any] = {"value": 0.0, "priority": 0.0, "effector": "", "behavior": "",
+                             "winner": "", "clamped": False}  # fmt: skip
 
 
 class _Names:

@@ -27,9 +27,9 @@ _KIND: dict[int, tuple[int, str]] = {
     FD.TYPE_INT64: (0, "varint"),
     FD.TYPE_UINT64: (0, "uvarint"),
     FD.TYPE_INT32: (0, "varint32"),
-    FD.TYPE_UINT32: (0, "uvarint"),
+    FD.TYPE_UINT32: (0, "uvarint32"),
     FD.TYPE_SINT64: (0, "zigzag"),
-    FD.TYPE_SINT32: (0, "zigzag"),
+    FD.TYPE_SINT32: (0, "zigzag32"),
     FD.TYPE_FIXED64: (1, "u64"),
     FD.TYPE_SFIXED64: (1, "i64"),
     FD.TYPE_FIXED32: (5, "u32"),
@@ -115,7 +115,7 @@ def decode_flat(
     by_number: dict[int, tuple[str, int, str]] = {}
     for name, (num, want, kind) in fields.items():
         dtype = {"f64": np.float64, "f32": np.float64, "bool": np.bool_, "bytes": np.int64}.get(
-            kind, np.uint64 if kind in ("u64", "uvarint", "u32") else np.int64
+            kind, np.uint64 if kind in ("u64", "uvarint", "uvarint32", "u32") else np.int64
         )
         cols[name] = Column(
             np.zeros(n, dtype=dtype),
@@ -190,6 +190,13 @@ def decode_flat(
             elif kind == "zigzag":
                 col.values[rows] = (raw >> np.uint64(1)).view(np.int64) ^ -(
                     raw & np.uint64(1)
+                ).view(np.int64)
+            elif kind == "uvarint32":  # protobuf keeps a 32-bit varint's low 32 bits
+                col.values[rows] = raw & np.uint64(0xFFFFFFFF)
+            elif kind == "zigzag32":
+                low = raw & np.uint64(0xFFFFFFFF)
+                col.values[rows] = (low >> np.uint64(1)).view(np.int64) ^ -(
+                    low & np.uint64(1)
                 ).view(np.int64)
             elif kind == "bool":
                 col.values[rows] = raw != 0

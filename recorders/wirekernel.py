@@ -33,6 +33,7 @@ from numba import njit
 
 # kinds (the reader maps wire.field_kinds' names to these numbers: see reader._KIND_CODES)
 F64, F32, VARINT, UVARINT, VARINT32, ZIGZAG, U64, I64, U32, I32, BOOL, BYTES = range(12)
+UVARINT32, ZIGZAG32 = 12, 13  # uint32, sint32: protobuf keeps a varint's low 32 bits
 # what a column holds: a double's bits, an int64's bits, 0/1, a string's matched name
 T_F64, T_I64, T_BOOL, T_STR = range(4)
 
@@ -307,6 +308,11 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
                     r |= np.uint64(0xFFFFFFFF00000000)
             elif kind == ZIGZAG:
                 r = (r >> np.uint64(1)) ^ (np.uint64(0) - (r & np.uint64(1)))
+            elif kind == UVARINT32:
+                r &= np.uint64(0xFFFFFFFF)
+            elif kind == ZIGZAG32:  # the low 32 bits' zigzag, sign-extended to 64
+                r &= np.uint64(0xFFFFFFFF)
+                r = (r >> np.uint64(1)) ^ (np.uint64(0) - (r & np.uint64(1)))
             elif kind == BOOL:
                 r = np.uint64(1) if r != np.uint64(0) else np.uint64(0)
             # VARINT, I64: int64 bits; UVARINT, U64, U32: uint64 values
@@ -319,6 +325,9 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
                 r = s64[0]
             elif t == T_BOOL:
                 r = np.uint64(1) if r != np.uint64(0) else np.uint64(0)
+            elif kind in (UVARINT, U64) and r >= np.uint64(1 << 63):
+                ok = False  # beyond an int64 column: the generic decoder judges the message
+                break
             out[orow[j], at + i] = r
         if not ok:
             bad[i] = True
