@@ -15,6 +15,7 @@ import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool
 
 from recorders import wire, wirekernel
+from recorders.reader import _KIND_CODES
 
 FDP = descriptor_pb2.FieldDescriptorProto
 # (name, number, type, what the column holds)
@@ -40,13 +41,7 @@ SCHEMAS = {
         ("behavior", 3, FDP.TYPE_STRING, wirekernel.T_STR),
     ],
 }
-KIND_CODES = {
-    "f64": wirekernel.F64, "f32": wirekernel.F32, "varint": wirekernel.VARINT,
-    "uvarint": wirekernel.UVARINT, "varint32": wirekernel.VARINT32,
-    "zigzag": wirekernel.ZIGZAG, "u64": wirekernel.U64, "i64": wirekernel.I64,
-    "u32": wirekernel.U32, "i32": wirekernel.I32, "bool": wirekernel.BOOL,
-    "bytes": wirekernel.BYTES,
-}  # fmt: skip
+KIND_CODES = _KIND_CODES  # the reader's own table of wire.field_kinds' names to the kernel's
 NAMES = {"effector": "speed", "behavior": "wander"}
 
 
@@ -172,6 +167,10 @@ def test_compiled_decoder_matches_the_numpy_reference(schema: str) -> None:
             got = bytes(arr[col.values[i] : col.values[i] + col.length[i]])
             if got != NAMES[name].encode():
                 want_bad[i] = True
+    for name, t in slots:  # an unsigned 64-bit value an int64 column cannot take: generic
+        if t == wirekernel.T_I64 and kinds[name][2] in ("uvarint", "u64"):
+            col = cols[name]
+            want_bad |= col.present & (col.values.astype(np.uint64) >= np.uint64(1 << 63))
     assert 0.05 * m < want_bad.sum() < 0.95 * m  # both kinds of message are tested
     assert (bad == want_bad).all(), np.flatnonzero(bad != want_bad)[:10]
     good = ~bad
