@@ -184,7 +184,9 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
                     break
                 fnum = np.int64(tag >> np.uint64(3))
                 wt = np.int64(tag & np.uint64(7))
-                if fnum == 0:
+                # what protobuf refuses as corrupt (field 0, a number past 2**29 - 1, a tag
+                # longer than 5 bytes) goes to the generic decoder, which says so
+                if fnum == 0 or fnum > (1 << 29) - 1 or p - p0 > 5:
                     ok = False
                     break
                 v = np.uint64(0)

@@ -173,3 +173,20 @@ def test_a_schema_without_the_optional_fields_loads_also_through_the_generic_dec
     assert log.outputs["n_live"].to_list() == [0, 1]
     assert log.outputs["clamped"].to_list() == [False, False]
     assert "topic_name" in {p.check for p in log.problems}  # the vote of 'wander'
+
+
+@pytest.mark.parametrize("bad_tag", [
+    bytes([0x89, 0x80, 0x80, 0x80, 0x80, 0x80, 0x00]),  # field 1, wire type 1, in 7 bytes
+    varint((1 << 29) << 3 | 1),  # field number 2**29: past protobuf's largest
+])  # fmt: skip
+def test_a_tag_protobuf_calls_corrupt_is_refused_in_one_line(
+    tmp_path: Path, bad_tag: bytes
+) -> None:
+    fds = schema(VOTE_U64, OUT_32)
+    data = f64(1, 1.0) + f64(2, 1.0) + vi(3, 5) + vi(4, 0) + bad_tag + struct.pack("<d", 3.0)
+    path = write(tmp_path / "tag.mcap", fds, [(VOTES, "bbs.v1.Vote", 1, data)])
+    with pytest.raises(Exception, match="corrupt"):
+        truth(path)  # protobuf's own decoder refuses it
+    with pytest.raises(LogError, match="corrupt") as err:
+        load(path)  # and so does load(), not a row with a made-up value
+    assert "\n" not in str(err.value)
