@@ -48,6 +48,11 @@ class ReportData:
     window: Window
 
 
+def _builtin(pol: Policy) -> bool:
+    """Whether ``pol`` is one of the package's own policies, with a batch form."""
+    return pol.batch is not None and pol.fuse.__module__.startswith("bbs_replay.")
+
+
 def build_report(
     log: RunLog,
     *,
@@ -117,11 +122,13 @@ def analyze_report(
 
     # The effectors are independent and their heavy work is compiled kernels that release
     # the GIL (live tables, Equation 1, Shapley values): on two cores they overlap. Only
-    # when every policy has a batch form, so that no user's Python policy runs in two
-    # threads at once; the results are taken in effector order, as if run one by one.
+    # when every policy is a built-in (pure, and with a batch form): a user's policy may
+    # still have its Python function called per tick (the generic attribution, or ticks its
+    # batch form defers), and nothing asks it to be thread-safe. The results are taken in
+    # effector order, as if run one by one.
     names = list(prep.specs)
     threads = min(len(names), os.cpu_count() or 1)
-    if threads > 1 and all(resolved[p].batch is not None for p in pols):
+    if threads > 1 and all(_builtin(resolved[p]) for p in pols):
         vote_stats(log, names[0], window)  # the shared table, built once before the threads
         with ThreadPoolExecutor(threads, thread_name_prefix="bbs-report") as pool:
             per_effector = list(pool.map(one_effector, names))

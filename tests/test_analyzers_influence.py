@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from analyzers_support import default_sim_log
@@ -216,3 +218,36 @@ def test_the_report_is_the_same_with_its_effectors_in_threads_or_one_by_one(
     one = report(1)
     assert report(2) == one
     assert report(2) == one
+
+
+
+def test_a_users_policy_runs_in_one_thread_in_the_report_even_with_a_batch_form(
+    sim_log: RunLog, tmp_path: Path
+) -> None:
+    # its Python function may still be called per tick (the generic attribution): a user's
+    # policy is never asked to be thread-safe, so the report keeps it on one thread
+    import threading
+
+    from analyzers.report import build_report
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "batch_policy.py"
+    probe = tmp_path / "threadprobe.py"
+    probe.write_text(
+        "import dataclasses, importlib.util, threading\n"
+        f"spec = importlib.util.spec_from_file_location('ex_batch', {str(example)!r})\n"
+        "ex = importlib.util.module_from_spec(spec)\n"
+        "spec.loader.exec_module(ex)\n"
+        "NAMES = set()\n"
+        "def fuse(live, ctx):\n"
+        "    NAMES.add(threading.current_thread().name)\n"
+        "    return ex.loudest(live, ctx)\n"
+        "PROBE = dataclasses.replace(ex.LOUDEST, name='loudest_probe', fuse=fuse)\n"
+    )
+    spec = f"{probe}:PROBE"
+    assert get_policy(spec).batch is not None and len(sim_log.config.effectors) >= 2
+    build_report(sim_log, policies=[spec], with_seed_claim=False)
+    import sys
+
+    mod = next(m for m in list(sys.modules.values())
+               if getattr(m, "__file__", None) == str(probe))  # fmt: skip
+    assert {threading.main_thread().name} == mod.NAMES
