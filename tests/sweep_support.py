@@ -45,3 +45,12 @@ def short_scenario_text() -> str:
     world["dock"]["x"] = 70.0
     d["behaviors"]["avoid_obstacle"]["safe_m"] = 7.0
     return dump_toml(d)
+
+
+def die(_arg: Any) -> None:
+    """Kills its worker process."""
+    os._exit(3)
+
+
+def same(x: Any) -> Any:
+    return x

@@ -119,6 +119,26 @@ def test_a_failing_run_is_retried_once_then_becomes_an_error_row(tmp_path: Path)
     assert sweep_support.CALLS == {1: 2}
 
 
+def test_a_task_submitted_once_a_worker_died_goes_to_a_new_pool() -> None:
+    # the race behind a flaky sweep: the pool broke, and the next submit came before any of
+    # its tasks was collected (submit raised BrokenProcessPool out of the sweep)
+    import time
+
+    pool = LocalPool(1)
+    try:
+        dead = pool.submit(sweep_support.die, None)
+        deadline = time.monotonic() + 60
+        while not getattr(pool._pool, "_broken", False):
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        fresh = pool.submit(sweep_support.same, 5)
+        assert pool.wait([fresh]) == [fresh] and pool.result(fresh) == (True, 5)
+        ok, why = pool.result(dead)
+        assert not ok and "worker died" in why
+    finally:
+        pool.close()
+
+
 def test_a_worker_that_dies_is_retried_and_never_stops_the_sweep(tmp_path: Path) -> None:
     grid = Grid.build(load_scenario("default"), [0, 1, 2, 3], ["weighted"], (), round(2e9))
     res = run_sweep(grid, tmp_path, LocalPool(2), runner=sweep_support.dies_on_seed_1)

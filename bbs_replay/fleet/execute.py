@@ -129,9 +129,21 @@ class LocalPool:
         return self._pool
 
     def submit(self, fn: Callable[[Any], Any], arg: Any) -> Future[Any]:
-        fut = self._started().submit(fn, arg)
+        try:
+            fut = self._started().submit(fn, arg)
+        except BrokenProcessPool:
+            # a worker died and none of its pool's tasks has been collected yet (they will
+            # tell, as an older generation's): this task goes to a new pool
+            self._restart()
+            fut = self._started().submit(fn, arg)
         self._gen_of[id(fut)] = self._generation
         return fut
+
+    def _restart(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._generation += 1
+        self._pool = None
 
     def wait(self, handles: Sequence[Any]) -> list[Any]:
         done, _ = cf_wait(handles, return_when=FIRST_COMPLETED)
@@ -143,10 +155,7 @@ class LocalPool:
             return True, handle.result()
         except BrokenProcessPool:
             if gen == self._generation and self._pool is not None:
-                # the first task of its pool to tell: the next task starts a new pool
-                self._pool.shutdown(wait=False, cancel_futures=True)
-                self._generation += 1
-                self._pool = None
+                self._restart()  # the first task of its pool to tell: the next, a new pool
             return False, "worker died (its process ended during the run)"
         except Exception as err:
             return False, describe_error(err)
