@@ -10,10 +10,12 @@ right); the metrics then average over the ticks in the window ``[start, end)``.
 
 from __future__ import annotations
 
+import os
 import threading
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import polars as pl
@@ -211,8 +213,23 @@ def rows_for(
     return rows
 
 
+T = TypeVar("T")
 _STATS: dict[str, Any] = {}
 _STATS_LOCK = threading.Lock()
+
+
+def map_effectors(fn: Callable[[str], T], names: Sequence[str], *, threads: bool = True
+                  ) -> list[T]:  # fmt: skip
+    """``fn`` over the effectors ``names``, the results in their order. With ``threads`` and
+    more than one core, in threads: each effector's heavy work is compiled kernels that
+    release the GIL (live tables, Equation 1, Shapley values), so on two cores they overlap;
+    the tables they share are behind locks (``ticks._cached``, :func:`vote_stats`). Only for
+    code that is safe in two threads at once: the built-in policies, never a user's."""
+    n = min(len(names), os.cpu_count() or 1) if threads else 1
+    if n <= 1:
+        return [fn(name) for name in names]
+    with ThreadPoolExecutor(n, thread_name_prefix="bbs-effector") as pool:
+        return list(pool.map(fn, names))
 
 
 def vote_stats(

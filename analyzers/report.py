@@ -10,9 +10,7 @@ from (what the HTML page plots: :mod:`analyzers.series`).
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,9 +25,9 @@ from .influence import (
     EffectorInfluence,
     Window,
     analyze_effector,
+    map_effectors,
     resolve_window,
     rows_for,
-    vote_stats,
 )
 from .mission import leg_rows, legs, mission
 from .seed_claim import seed_claim
@@ -120,20 +118,12 @@ def analyze_report(
                           es.effector_stats(ei, slot_table(prep, eff), window)))  # fmt: skip
         return parts
 
-    # The effectors are independent and their heavy work is compiled kernels that release
-    # the GIL (live tables, Equation 1, Shapley values): on two cores they overlap. Only
-    # when every policy is a built-in (pure, and with a batch form): a user's policy may
-    # still have its Python function called per tick (the generic attribution, or ticks its
-    # batch form defers), and nothing asks it to be thread-safe. The results are taken in
-    # effector order, as if run one by one.
+    # In threads only when every policy is a built-in (pure, and with a batch form): a
+    # user's policy may still have its Python function called per tick (the generic
+    # attribution, or ticks its batch form defers), and nothing asks it to be thread-safe.
     names = list(prep.specs)
-    threads = min(len(names), os.cpu_count() or 1)
-    if threads > 1 and all(_builtin(resolved[p]) for p in pols):
-        vote_stats(log, names[0], window)  # the shared table, built once before the threads
-        with ThreadPoolExecutor(threads, thread_name_prefix="bbs-report") as pool:
-            per_effector = list(pool.map(one_effector, names))
-    else:
-        per_effector = [one_effector(eff) for eff in names]
+    per_effector = map_effectors(one_effector, names,
+                                 threads=all(_builtin(resolved[p]) for p in pols))  # fmt: skip
     for eff, parts in zip(names, per_effector, strict=True):
         for p, ei, ei_rows, ei_stats in parts:
             if ei.tw.errors:

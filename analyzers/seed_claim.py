@@ -20,9 +20,7 @@ under the three, side by side with the behaviors' rates, on the log's own votes 
 from __future__ import annotations
 
 import dataclasses
-import os
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -30,7 +28,7 @@ import numpy as np
 from bbs_replay.replay import Prepared
 from bbs_replay.runlog import RunLog
 
-from .influence import Window, columns, vote_stats
+from .influence import Window, columns, map_effectors, vote_stats
 from .ticks import TickWeights, tick_weights
 
 POLICIES = ("consume_once", "weighted_accumulate", "weighted")
@@ -99,17 +97,8 @@ def seed_claim(
             }  # fmt: skip
         return per, idle
 
-    # the effectors in threads, as in analyzers.report (the policies here are built-ins
-    # whose heavy work is compiled and releases the GIL); results in effector order
     names = list(prep.specs)
-    if names:
-        vote_stats(log, names[0], window)  # the shared table, built once before the threads
-    threads = min(len(names), os.cpu_count() or 1)
-    if threads > 1:
-        with ThreadPoolExecutor(threads, thread_name_prefix="bbs-seed-claim") as pool:
-            done = list(pool.map(measures, names))
-    else:
-        done = [measures(eff) for eff in names]
+    done = map_effectors(measures, names)  # the three policies here are built-ins
     for eff, (per, idle) in zip(names, done, strict=True):
         stats = vote_stats(log, eff, window)
         eff_rate = rates.get(eff)

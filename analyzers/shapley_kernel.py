@@ -17,14 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True, inline="always")
-def _bound(x, lo, hi):
-    if x < lo:
-        return lo
-    if x > hi:
-        return hi
-    return x
+from bbs_replay.policies.kernels import clamp  # the replayer's own, so the same bits
 
 
 @njit(cache=True, nogil=True)
@@ -104,13 +97,13 @@ def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, we
             elif best[s] >= 0:
                 y = bval[s]
             elif den[s] > 0.0:
-                y = _bound(num[s] / den[s], lo_p[s], hi_p[s])
+                y = clamp(num[s] / den[s], lo_p[s], hi_p[s])
             else:
-                y = _bound(tot[s] / cnt[s], lo_a[s], hi_a[s])
+                y = clamp(tot[s] / cnt[s], lo_a[s], hi_a[s])
             if y != y:  # idle (or a value the live effector refuses: idle too)
                 out[s] = first if fixed else held[s]
             else:
-                out[s] = _bound(y, lo, hi)
+                out[s] = clamp(y, lo, hi)
                 held[s] = out[s]
         grand = out[k - 1]
         for s in range(k):

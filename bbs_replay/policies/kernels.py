@@ -155,7 +155,8 @@ def slot_fill(ticks, sel, arrival, lifetime, behavior, value, priority, val, pri
 
 
 @njit(cache=True, inline="always")
-def _bound(x, lo, hi):
+def clamp(x, lo, hi):
+    """``x`` within ``[lo, hi]`` (the bounds rule of fusion.bound; the Shapley kernel's too)."""
     if x < lo:
         return lo
     if x > hi:
@@ -198,7 +199,7 @@ def _plain_mean(buf, m, value):
             lo = x
         if x > hi:
             hi = x
-    return _bound(s / m, lo, hi)
+    return clamp(s / m, lo, hi)
 
 
 @njit(cache=True, inline="always")
@@ -285,12 +286,12 @@ def weighted(start, rows, behavior, value, priority, include, p_max,
             mode[i] = OVERRIDE
             winner[i] = behavior[top]
         elif den > 0.0:
-            y = _bound(num / den, lo, hi)
+            y = clamp(num / den, lo, hi)
             raw[i] = y
             mode[i] = FUSED
             defer[i] = not _finite(y)
         else:
-            y = _bound(s / m, lo_a, hi_a)
+            y = clamp(s / m, lo_a, hi_a)
             raw[i] = y
             mode[i] = FALLBACK
             defer[i] = not _finite(y)
@@ -410,7 +411,7 @@ def weighted_every(ticks, sel, arrival, lifetime, behavior, value, priority, inc
             mode[i] = OVERRIDE
             winner[i] = behavior[top]
         elif den > 0.0:
-            y = _bound(num / den, lo, hi)
+            y = clamp(num / den, lo, hi)
             raw[i] = y
             mode[i] = FUSED
             defer[i] = not _finite(y)
@@ -425,7 +426,7 @@ def weighted_every(ticks, sel, arrival, lifetime, behavior, value, priority, inc
                         s += x
                         lo_a = x if x < lo_a else lo_a
                         hi_a = x if x > hi_a else hi_a
-            y = _bound(s / m, lo_a, hi_a)
+            y = clamp(s / m, lo_a, hi_a)
             raw[i] = y
             mode[i] = FALLBACK
             defer[i] = not _finite(y)
@@ -483,7 +484,7 @@ def rate_normalized(start, rows, behavior, value, priority, include, p_max, nb,
             counts[behavior[cb[q]]] = 0
         if den > 0.0:
             lo, hi = _bounded_values(cb, c, value)
-            y = _bound(num / den, lo, hi)
+            y = clamp(num / den, lo, hi)
         else:
             y = _plain_mean(cb, c, value)
         raw[i] = y
@@ -530,7 +531,7 @@ def decay(start, rows, behavior, value, priority, arrival, ticks, include, p_max
             den += w
         if den > 0.0:
             lo, hi = _bounded_values(cb, c, value)
-            y = _bound(num / den, lo, hi)
+            y = clamp(num / den, lo, hi)
         else:
             y = _plain_mean(cb, c, value)
         raw[i] = y
@@ -765,7 +766,7 @@ def damn(start, rows, behavior, value, priority, include, p_max, lo, hi,
         mode[i] = FUSED if pos else FALLBACK
         for q in range(c):
             r = cb[q]
-            xs[q] = _bound(value[r], lo, hi)
+            xs[q] = clamp(value[r], lo, hi)
             ws[q] = priority[r] if priority[r] > 0.0 else 1.0
         mn = xs[0]
         mx = xs[0]
