@@ -187,17 +187,14 @@ def decode_flat(
                 col.values[rows] = raw.astype(np.uint32).view(np.int32).astype(np.int64)
             elif kind in ("u64", "uvarint", "u32"):
                 col.values[rows] = raw
-            elif kind == "zigzag":
+            elif kind in ("zigzag", "zigzag32"):
+                if kind == "zigzag32":  # protobuf keeps a 32-bit varint's low 32 bits
+                    raw = raw & np.uint64(0xFFFFFFFF)
                 col.values[rows] = (raw >> np.uint64(1)).view(np.int64) ^ -(
                     raw & np.uint64(1)
                 ).view(np.int64)
-            elif kind == "uvarint32":  # protobuf keeps a 32-bit varint's low 32 bits
+            elif kind == "uvarint32":
                 col.values[rows] = raw & np.uint64(0xFFFFFFFF)
-            elif kind == "zigzag32":
-                low = raw & np.uint64(0xFFFFFFFF)
-                col.values[rows] = (low >> np.uint64(1)).view(np.int64) ^ -(
-                    low & np.uint64(1)
-                ).view(np.int64)
             elif kind == "bool":
                 col.values[rows] = raw != 0
             else:  # bytes

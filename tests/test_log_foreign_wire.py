@@ -16,6 +16,7 @@ from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 
+from bbs_replay import layout
 from bbs_replay.errors import LogError
 from recorders.reader import load
 
@@ -29,14 +30,9 @@ AGENT = {"p_max": 100.0, "components": [
 VOTES, OUTPUTS = "/bbs/votes/speed/cruise", "/bbs/effectors/speed"
 
 
-def varint(v: int) -> bytes:
-    v &= (1 << 64) - 1
-    out = bytearray()
-    while True:
-        b, v = v & 0x7F, v >> 7
-        out.append(b | 0x80 if v else b)
-        if not v:
-            return bytes(out)
+def varint(x: int) -> bytes:
+    """``x`` as protobuf writes it: a negative number as its 64-bit two's complement."""
+    return layout.varint(x & (1 << 64) - 1)
 
 
 def tag(num: int, wt: int) -> bytes:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool
 
+from bbs_replay import layout
 from recorders import wire, wirekernel
 from recorders.reader import _KIND_CODES
 
@@ -56,16 +57,8 @@ def descriptor(fields: list[tuple[str, int, int, int]]) -> object:
 
 
 def varint(x: int) -> bytes:
-    x &= (1 << 64) - 1
-    out = bytearray()
-    while True:
-        b = x & 0x7F
-        x >>= 7
-        if x:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return bytes(out)
+    """``x`` as protobuf writes it: a negative number as its 64-bit two's complement."""
+    return layout.varint(x & (1 << 64) - 1)
 
 
 def field(rng: random.Random, num: int, wt: int) -> bytes:
