@@ -221,7 +221,12 @@ def _read_summary(s: Scan) -> bool:
             raise _BadError(f"the footer's summary start {summary_start} is outside the file")
         if crc and zlib.crc32(d[summary_start : fpos + FOOTER_SIZE - 4]) != crc:
             raise _BadError("its CRC does not match")
-        _summary_records(s, summary_start, fpos)
+        job = _data_crc_job(s, summary_start - _DATA_END_SIZE)
+        try:
+            _summary_records(s, summary_start, fpos, job)
+        finally:
+            if job is not None:
+                job.result()  # done (it holds a view of the mapped file)
     except _UnchunkedError:
         return False
     except (_BadError, ValueError, struct.error, EOFError, UnicodeDecodeError) as err:
@@ -231,7 +236,11 @@ def _read_summary(s: Scan) -> bool:
     return True
 
 
-def _summary_records(s: Scan, summary_start: int, fpos: int) -> None:
+def _summary_records(
+    s: Scan, summary_start: int, fpos: int, data_crc: Future[bool] | None = None
+) -> None:
+    """The summary's records, checked against the data section; ``data_crc``: the data
+    section's CRC check, running (see :func:`_data_crc_job`)."""
     d = s.data
     pos = summary_start
     chunk_indexes: list[ChunkIndex] = []
@@ -279,7 +288,8 @@ def _summary_records(s: Scan, summary_start: int, fpos: int) -> None:
             if _HDR.unpack_from(d, ioff)[0] != Opcode.MESSAGE_INDEX:
                 raise _BadError(f"no message index at byte {ioff}")
         _add_chunk(s, c)
-    _check_data_crc(s, summary_start - _DATA_END_SIZE)
+    if data_crc is not None:
+        _judge_data_crc(s, data_crc.result())
     if not s.channels and s.chunks:
         _walk_chunks_for_channels(s)
 
@@ -319,24 +329,48 @@ class _UnchunkedError(_BadError):
 _DATA_END_SIZE = RECORD_HEADER_SIZE + 4
 
 
-def _check_data_crc(s: Scan, at: int) -> None:
-    """Check the DataEnd record's data-section CRC (when it is not 0): it vouches for every
-    byte before it, so chunks need no CRC check of their own."""
+def _data_crc(s: Scan, at: int) -> int | None:
+    """The data-section CRC of the DataEnd record at ``at`` (``None``: no such record, or a
+    CRC of 0, none written)."""
     d = s.data
     if at < len(MAGIC) or at + _DATA_END_SIZE > s.size:
-        return
+        return None
     opcode, length = _HDR.unpack_from(d, at)
     if opcode != Opcode.DATA_END or length < 4:
-        return
+        return None
     (crc,) = struct.unpack_from("<I", d, at + RECORD_HEADER_SIZE)
-    if not crc:
-        return
+    return int(crc) or None
+
+
+def _crc_holds(d: Any, at: int, crc: int) -> bool:
+    """Whether the CRC of ``d[:at]`` is ``crc``; the pages read are let go (see _release)."""
     with memoryview(d) as view, view[:at] as section:  # no copy of the file
         holds = zlib.crc32(section) == crc
     if isinstance(d, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
-        # the whole data section was read: let its pages go (see _release)
         with contextlib.suppress(OSError, ValueError):
             d.madvise(mmap.MADV_DONTNEED, 0, at // mmap.PAGESIZE * mmap.PAGESIZE)
+    return holds
+
+
+def _data_crc_job(s: Scan, at: int) -> Future[bool] | None:
+    """The data section's CRC check (:func:`_check_data_crc`), started on a worker thread.
+    Why: ``zlib.crc32`` releases the GIL, and over the whole data section (0.02 s for the
+    45 MB benchmark log) it ran on the calling thread after the summary was parsed; this
+    way it runs while the summary is parsed. The verdict is judged where it was, after the
+    chunk indexes (:func:`_judge_data_crc`), so notes and results are the same."""
+    crc = _data_crc(s, at)
+    return None if crc is None else _pool().submit(_crc_holds, s.data, at, crc)
+
+
+def _check_data_crc(s: Scan, at: int) -> None:
+    """Check the DataEnd record's data-section CRC (when it is not 0): it vouches for every
+    byte before it, so chunks need no CRC check of their own."""
+    crc = _data_crc(s, at)
+    if crc is not None:
+        _judge_data_crc(s, _crc_holds(s.data, at, crc))
+
+
+def _judge_data_crc(s: Scan, holds: bool) -> None:
     if holds and not s.damage:
         s.verified = True
     elif not holds:
