@@ -67,11 +67,13 @@ def load(path: str | Path, *, bulk: bool = True, stats: dict[str, int] | None = 
     """Read a bbs log. ``bulk=False`` decodes every message with the generic decoder (slow;
     for checking the bulk path). ``stats``, if given, receives how many vote/output messages
     each path decoded (``bulk_rows``, ``generic_rows``)."""
+    # numba's start-up (0.15-0.2 s of Python, once per process) on a thread of its own from
+    # the start, while the data CRC, the table's pages and the first batches' decompression
+    # (which release the GIL) run; the first kernel call waits for it
+    wirekernel.warm_up()
     s = scan(path)
     try:
         config = config_of(s)
-        if s.chunks:
-            wirekernel.warm_up()
         loader = _Loader(s, config, bulk)
         with corrupt_as_log_error(path):
             log = loader.run()

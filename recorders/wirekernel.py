@@ -455,16 +455,25 @@ def warm_up() -> None:
     (numba's dispatcher lock) if it is not done."""
     if _warm:
         return
+    import contextlib
     import threading
 
     def run() -> None:
-        z = np.zeros(0, dtype=np.int64)
-        u8 = np.zeros(16, dtype=np.uint8)
-        decode_rows(u8, 0, z, z, z, np.zeros((1, 1, 3), np.int64), np.zeros((1, 64), np.int64),
-                    np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),
-                    np.zeros((0, 2), np.int64), u8, np.zeros((1, 0), np.uint64), 0,
-                    np.zeros((1, 0), np.int64), z, z, np.zeros(0, dtype=np.bool_))  # fmt: skip
-        index_rows(u8, z, z, z, z, np.zeros(1, np.int64), 0, 0)
+        # a failure here (a broken cache, say) is left to the first real call, which then
+        # loads or compiles the kernel itself and raises what it raises
+        with contextlib.suppress(Exception):
+            # the argument types of the reader's calls, read-only flags included (another
+            # type is another overload: loaded from the cache at the first real call, on
+            # the calling thread): the mapped file and the names' bytes are read-only
+            z = np.zeros(0, dtype=np.int64)
+            u8 = np.zeros(16, dtype=np.uint8)
+            ro = np.frombuffer(bytes(16), dtype=np.uint8)
+            index_rows(ro, z, z, z, z, np.zeros(1, np.int64), 0, 0)
+            decode_rows(u8, 0, z, z, z, np.zeros((1, 1, 3), np.int64),
+                        np.zeros((1, 64), np.int64), np.zeros(1, np.int64),
+                        np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),
+                        np.zeros((0, 2), np.int64), ro, np.zeros((1, 0), np.uint64), 0,
+                        np.zeros((1, 0), np.int64), z, z, np.zeros(0, dtype=np.bool_))  # fmt: skip
 
     t = threading.Thread(target=run, name="bbs-kernels", daemon=True)
     _warm.append(t)
