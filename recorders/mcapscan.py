@@ -60,6 +60,23 @@ _HDR = RECORD_HEADER
 _PAD = 16  # zero bytes after each batch buffer so 8-byte reads never run off its end
 
 
+def fresh(shape: int | tuple[int, ...], dtype: Any) -> np.ndarray:
+    """An uninitialized array in an anonymous mapping of its own, in small pages. Why not
+    ``np.empty``: numpy asks for transparent huge pages for every array of 4 MB or more
+    (``madvise(MADV_HUGEPAGE)``), and on this machine (a VM: the host backs a fresh 2 MB
+    page on first touch) touching them cost 3-11 ms per MB of system time in some hours,
+    0.1-0.4 s of a cold ``load()`` that then took 0.5-0.8 s, against 0.5-0.6 ms per MB in
+    4 KB pages every time; in other hours huge pages cost 0.2 ms per MB (measured: small
+    pages are then 0.03-0.05 s more CPU for a 1.2M-message log). Small pages are never the
+    slow case. The memory goes back to the system when the last view of it is dropped."""
+    dt = np.dtype(dtype)
+    dims = (shape,) if isinstance(shape, int) else tuple(shape)
+    n = int(np.prod(dims, dtype=np.int64)) * dt.itemsize
+    if n <= 0:
+        return np.empty(dims, dtype=dt)
+    return np.frombuffer(mmap.mmap(-1, n), dtype=dt).reshape(dims)
+
+
 @dataclass
 class ChunkRef:
     """Where one chunk's records are in the file, and its message indexes if any."""
@@ -658,11 +675,17 @@ def _index_entries(s: Scan, offset: int) -> tuple[int, np.ndarray]:
 
 
 def iter_batches(
-    s: Scan, channels: set[int] | None = None, batch_bytes: int = 16 << 20
-) -> Iterator[Batch]:
+    s: Scan, channels: set[int] | None = None, batch_bytes: int = 16 << 20, *,
+    reuse: bool = False,
+) -> Iterator[Batch]:  # fmt: skip
     """Chunks decompressed in batches of about ``batch_bytes``; ``channels`` limits which
     channels' offsets are gathered (None: all). While the caller reads a batch, the next
-    one is being decompressed by the worker threads (so two batches' buffers at most)."""
+    one is being decompressed by the worker threads (so two batches' buffers at most).
+
+    ``reuse``: the caller keeps nothing of a batch (no view of its buffer) once it asks for
+    the next one, so batch ``k + 2`` is decompressed into batch ``k``'s buffer. Why: fresh
+    pages cost a page fault each (about 4,000 per 16 MB batch, 0.01 s); two buffers are
+    touched once."""
     groups: list[list[ChunkRef]] = [[]]
     size = 0
     for c in s.chunks:
@@ -672,10 +695,12 @@ def iter_batches(
             groups.append([])
             size = 0
     groups = [g for g in groups if g]
-    pending = _start(s, groups[0]) if groups else None
+    pool = [np.zeros(0, np.uint8), np.zeros(0, np.uint8)] if reuse else None
+    pending = _start(s, groups[0], pool, 0) if groups else None
     for k, group in enumerate(groups):
         current = pending
-        pending = _start(s, groups[k + 1]) if k + 1 < len(groups) else None
+        # batch k - 1's buffer: the caller let it go when it asked for batch k
+        pending = _start(s, groups[k + 1], pool, (k + 1) % 2) if k + 1 < len(groups) else None
         yield _batch(s, group, channels, current)
     if s.loose:
         yield _loose_batch(s, channels)
@@ -775,6 +800,11 @@ _POOL: ThreadPoolExecutor | None = None
 _WORKERS = max(1, min(8, os.cpu_count() or 1))
 
 
+def in_background(fn: Any, *args: Any) -> Future[Any]:
+    """``fn(*args)`` on one of the worker threads (for work that releases the GIL)."""
+    return _pool().submit(fn, *args)
+
+
 def _pool() -> ThreadPoolExecutor:
     global _POOL
     if _POOL is None:
@@ -822,9 +852,11 @@ class _Pending:
     parts: list[Future[list[tuple[int, int]]]]
 
 
-def _start(s: Scan, group: list[ChunkRef]) -> _Pending | None:
+def _start(s: Scan, group: list[ChunkRef], pool: list[np.ndarray] | None = None,
+           slot: int = 0) -> _Pending | None:  # fmt: skip
     """Start decompressing ``group`` on the worker threads (``None`` when a chunk needs the
-    plain loop). Pure, like :func:`_fill`: nothing is judged until :func:`_batch_parallel`."""
+    plain loop). Pure, like :func:`_fill`: nothing is judged until :func:`_batch_parallel`.
+    ``pool``: buffers to reuse (``pool[slot]``, replaced when too small)."""
     if any(c.bad is not None or c.compression not in ("", "zstd") for c in group):
         return None
     want_crc = not s.verified
@@ -834,7 +866,12 @@ def _start(s: Scan, group: list[ChunkRef]) -> _Pending | None:
     for c in group:
         slots.append((c, base))
         base += c.uncompressed_size
-    out = np.empty(base + _PAD, dtype=np.uint8)
+    if pool is None:
+        out = fresh(base + _PAD, np.uint8)
+    else:
+        if pool[slot].size < base + _PAD:
+            pool[slot] = fresh(-(-(base + _PAD) // (1 << 20)) << 20, np.uint8)  # whole MiBs
+        out = pool[slot][: base + _PAD]
     out[base:] = 0
     k = min(_WORKERS, len(slots))
     step = -(-len(slots) // k)

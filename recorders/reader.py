@@ -48,7 +48,16 @@ from .mcapio import (
     MESSAGE_LENGTH_AT,
     RECORD_HEADER_SIZE,
 )
-from .mcapscan import Batch, Scan, corrupt_as_log_error, iter_batches, message_at, scan
+from .mcapscan import (
+    Batch,
+    Scan,
+    corrupt_as_log_error,
+    fresh,
+    in_background,
+    iter_batches,
+    message_at,
+    scan,
+)
 from .schemas import MODE_VALUES, OUTPUT_MESSAGE, VOTE_MESSAGE
 
 VOTE_PREFIX = "/bbs/votes/"
@@ -199,6 +208,7 @@ class _Loader:
         self.used: dict[str, set[int]] = {"vote_effector": set(), "vote_behavior": set(),
                                           "output_effector": set()}  # name codes, for checks
         self._mode_names: dict[int, dict[int, str]] = {}
+        self._sidx: dict[str, np.ndarray] = {}
 
     def _count(self, chans: Mapping[int, Any]) -> int:
         """How many messages the summary's statistics count on ``chans`` (0 without them)."""
@@ -282,7 +292,7 @@ class _Loader:
     def run(self) -> RunLog:
         s = self.s
         wanted = set(self.vote_ch) | set(self.out_ch) | set(self.other_ch)
-        batches = iter_batches(s, None if s.truncated else wanted)
+        batches = iter_batches(s, None if s.truncated else wanted, reuse=True)
         # one batch at a time: the last one is let go before the next is decompressed (a
         # loop variable would hold it, and its buffer, while the generator builds the next)
         while self._take(next(batches, None)):
@@ -422,7 +432,14 @@ class _Loader:
         strs = [n for n, t in slots if t == wirekernel.T_STR]
         orow = np.array([strs.index(n) if t == wirekernel.T_STR else table.numeric[n]
                          for n, t in slots], dtype=np.int64)  # fmt: skip
-        sidx = np.full((len(strs), m), -1, dtype=np.int64)  # bad rows: none
+        # the matched names' block, reused from batch to batch (the last batch's is used
+        # up before this one is decoded). Why: a fresh one in every batch cost its pages'
+        # faults each time (about 0.01 s of the benchmark log's load())
+        flat = self._sidx.get(kind)
+        if flat is None or flat.size < len(strs) * m:
+            flat = self._sidx[kind] = np.empty(len(strs) * m, dtype=np.int64)
+        sidx = flat[: len(strs) * m].reshape(len(strs), m)
+        sidx.fill(-1)  # bad rows: none
         log_t = np.empty(m, dtype=np.int64)
         pub_t = np.empty(m, dtype=np.int64)
         bad = np.zeros(m, dtype=bool)
@@ -661,15 +678,29 @@ class _Table:
     def __init__(self, numeric: list[str], names: list[str], capacity: int) -> None:
         self.numeric = {k: i for i, k in enumerate(numeric)}
         try:  # a summary's counts are only a hint (unread pages cost nothing)
-            self.block = np.empty((len(numeric), capacity), dtype=np.uint64)
-            self.codes = {k: np.empty(capacity, dtype=np.uint32) for k in names}
-        except (MemoryError, ValueError):  # a count no file could hold: grow as it comes
+            # (fresh: in small pages, see mcapscan.fresh)
+            self.block = fresh((len(numeric), capacity), np.uint64)
+            self.codes = {k: fresh(capacity, np.uint32) for k in names}
+        except (MemoryError, ValueError, OSError, OverflowError):  # a count no file holds: grow
             self.block = np.empty((len(numeric), 0), dtype=np.uint64)
             self.codes = {k: np.empty(0, dtype=np.uint32) for k in names}
         self.n = 0
+        # Why: the columns' first touch (a page fault per 4 KB, 0.04 s for the benchmark
+        # log's 64 MB) was in the compiled decode, after numba's start-up; a worker thread
+        # touches them before, while that start-up runs (numpy's fill releases the GIL). At
+        # most _PREFAULT bytes: a summary may count more messages than the file holds.
+        rows = min(capacity, _PREFAULT // max(1, 8 * len(numeric) + 4 * len(names)))
+        parts = [row[:rows] for row in self.block] + [c[:rows] for c in self.codes.values()]
+        self._touched = in_background(_touch, parts) if rows else None
+
+    def _ready(self) -> None:
+        if self._touched is not None:
+            self._touched.result()
+            self._touched = None
 
     def reserve(self, m: int) -> int:
         """Room for ``m`` more rows; the first one's index."""
+        self._ready()
         need = self.n + m
         cap = self.block.shape[1]
         if need > cap:  # more than the summary said (or it said nothing): grow
@@ -685,9 +716,18 @@ class _Table:
         return at
 
     def col(self, name: str, rows: slice) -> np.ndarray:
+        self._ready()
         if name in self.codes:
             return self.codes[name][rows]
         return self.block[self.numeric[name], rows]
+
+
+_PREFAULT = 1 << 28
+
+
+def _touch(parts: list[np.ndarray]) -> None:
+    for a in parts:
+        a.fill(0)
 
 
 # the compiled decoder's columns, in order: (field name, what the column holds); a name

@@ -1,0 +1,170 @@
+"""The threads of a cold ``load()`` (issue 17): numba's start-up on a thread of its own from
+the start of ``load()``, the data CRC and the columns' first touch on the chunk workers,
+batch buffers reused. None of them may change what is read, or how damage is reported."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bbs_replay.errors import LogError
+from recorders import mcapscan, wirekernel
+from recorders.reader import load
+
+ROOT = Path(__file__).resolve().parent.parent
+SYNTHETIC = ROOT / "fixtures" / "logs" / "synthetic.mcap"
+GOLDEN = ROOT / "fixtures" / "logs" / "golden.mcap"
+
+
+def outcome(path: Path) -> dict[str, Any]:
+    """What ``load(path)`` gives, as JSON-able values: the one-line error, or the frames'
+    rows and what the log says about its damage."""
+    try:
+        log = load(path)
+    except LogError as err:
+        return {"error": str(err)}
+    return {
+        "votes": log.votes.write_json(), "outputs": log.outputs.write_json(),
+        "events": log.events.write_json(),
+        "problems": [[p.check, p.count, p.example] for p in log.problems],
+        "damage": log.damage, "recovered": log.recovered, "note": log.recovery_note,
+    }  # fmt: skip
+
+
+def damaged(tmp_path: Path) -> list[Path]:
+    """A whole log and four kinds of damage, found while the kernels start: a changed byte
+    in a chunk (chunk and data CRCs), a changed message index (set aside, chunk walked), a
+    cut (recovery), and bad magic bytes (the one-line error)."""
+    data = SYNTHETIC.read_bytes()
+    s = mcapscan.scan(SYNTHETIC)
+    try:
+        chunk = s.chunks[1]
+        index = next(iter(chunk.message_index.values())) if chunk.message_index else None
+    finally:
+        s.close()
+    out = [tmp_path / "whole.mcap"]
+    out[0].write_bytes(data)
+    flip = bytearray(data)
+    flip[chunk.records_offset + chunk.records_length // 2] ^= 0x40
+    (tmp_path / "chunk.mcap").write_bytes(bytes(flip))
+    out.append(tmp_path / "chunk.mcap")
+    if index is not None:
+        bad = bytearray(data)
+        bad[index + 9] ^= 0x01  # the index's channel id
+        (tmp_path / "index.mcap").write_bytes(bytes(bad))
+        out.append(tmp_path / "index.mcap")
+    (tmp_path / "cut.mcap").write_bytes(data[: len(data) * 2 // 3])
+    out.append(tmp_path / "cut.mcap")
+    (tmp_path / "magic.mcap").write_bytes(b"\x00" + data[1:])
+    out.append(tmp_path / "magic.mcap")
+    return out
+
+
+_CHILD = """
+import json, sys
+sys.path.insert(0, {tests!r})
+from test_log_load_threads import outcome
+from pathlib import Path
+from recorders import wirekernel
+assert not wirekernel._warm  # a fresh process: the kernels start in load()
+print(json.dumps(outcome(Path(sys.argv[1]))))
+t = wirekernel._warm[0]
+t.join(60)
+print(json.dumps([len(wirekernel.index_rows.signatures), len(wirekernel.decode_rows.signatures),
+                  t.is_alive()]))
+"""
+
+
+def test_damage_found_while_the_kernels_start_is_reported_the_same(tmp_path: Path) -> None:
+    """Each file in a fresh process (numba's start-up thread runs while the file is scanned
+    and its damage judged) gives what it gives in this one (numba started long ago)."""
+    for path in damaged(tmp_path):
+        code = _CHILD.format(tests=str(ROOT / "tests"))
+        out = subprocess.run([sys.executable, "-c", code, str(path)], cwd=ROOT,
+                             capture_output=True, text=True, timeout=300)  # fmt: skip
+        assert out.returncode == 0, out.stderr
+        assert out.stderr == "", out.stderr  # nothing from the threads
+        lines = out.stdout.strip().splitlines()
+        got = json.loads(lines[0])
+        assert got == outcome(path), path.name
+        assert ("error" in got) == (path.name == "magic.mcap")
+        n_index, n_decode, alive = json.loads(lines[1])
+        assert not alive
+        if path.name == "whole.mcap":
+            # the warm-up loads the overloads load() calls (read-only flags included), no
+            # other: a second one would be loaded at the first real call, on its thread
+            assert (n_index, n_decode) == (1, 1)
+
+
+def test_a_warm_up_that_fails_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The warm-up thread's kernel call raises: the thread ends quietly, load() neither
+    hangs nor reads anything else (the real calls load the kernels themselves)."""
+    want = outcome(SYNTHETIC)
+    real = wirekernel.index_rows
+    raised: list[str] = []
+    hooked: list[Any] = []
+
+    class Failing:
+        signatures = real.signatures
+
+        def __call__(self, *args: Any) -> Any:
+            if threading.current_thread().name == "bbs-kernels":
+                raised.append("warm-up")
+                raise RuntimeError("a broken kernel cache")
+            return real(*args)
+
+    monkeypatch.setattr(wirekernel, "index_rows", Failing())
+    monkeypatch.setattr(wirekernel, "_warm", [])
+    monkeypatch.setattr(threading, "excepthook", hooked.append)
+    assert outcome(SYNTHETIC) == want
+    (t,) = wirekernel._warm
+    assert isinstance(t, threading.Thread)
+    t.join(30)
+    assert not t.is_alive()
+    assert raised == ["warm-up"]
+    assert hooked == []  # suppressed: no traceback on stderr
+
+
+def test_reused_batch_buffers_hold_what_fresh_ones_do() -> None:
+    """Batch ``k + 2`` decompressed into batch ``k``'s buffer (one chunk a batch, so the
+    buffers are reused many times, in sizes that differ) gives the same records."""
+    s = mcapscan.scan(GOLDEN)
+    t = mcapscan.scan(GOLDEN)
+    try:
+        assert len(s.chunks) >= 4
+        n = 0
+        fresh = mcapscan.iter_batches(s, None, batch_bytes=1)
+        reused = mcapscan.iter_batches(t, None, batch_bytes=1, reuse=True)
+        while True:
+            a, b = next(fresh, None), next(reused, None)
+            if a is None or b is None:
+                assert a is None and b is None
+                break
+            assert len(a.raw) == len(b.raw) and bytes(a.raw) == bytes(b.raw)
+            assert a.offsets.keys() == b.offsets.keys()
+            for cid in a.offsets:
+                assert np.array_equal(a.offsets[cid], b.offsets[cid])
+                assert np.array_equal(a.log_times[cid], b.log_times[cid])
+            n += 1
+            del a, b  # the caller's side of reuse: nothing kept of a batch
+        assert n == len(s.chunks)
+    finally:
+        s.close()
+        t.close()
+
+
+def test_fresh_arrays_are_writable_views_of_their_own_memory() -> None:
+    a = mcapscan.fresh((3, 5), np.uint64)
+    assert a.shape == (3, 5) and a.dtype == np.uint64 and a.flags.c_contiguous
+    assert a.flags.writeable
+    a[:] = 7
+    assert int(a.sum()) == 7 * 15
+    assert mcapscan.fresh(0, np.uint8).size == 0
+
