@@ -289,7 +289,9 @@ def _summary_records(
         at = mi.offset + RECORD_HEADER_SIZE
         md = _parse(Metadata, memoryview(d)[at : at + length])
         s.metadata[md.name] = dict(md.metadata)
-    for ci in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
+    ordered = sorted(chunk_indexes, key=lambda c: c.chunk_start_offset)
+    placed = _indexes_placed(d, ordered, data_end)
+    for ci in ordered:
         if not 0 < ci.chunk_start_offset < data_end:
             raise _BadError(f"a chunk index points at byte {ci.chunk_start_offset}, outside "
                             "the data")  # fmt: skip
@@ -299,7 +301,7 @@ def _summary_records(
             ci.message_end_time,
         ):  # fmt: skip
             raise _BadError(f"the chunk index of the chunk at byte {c.offset} disagrees with it")
-        for ioff in (c.message_index or {}).values():
+        for ioff in () if placed else (c.message_index or {}).values():
             if not c.offset + c.length <= ioff < data_end:
                 raise _BadError(f"a message index of the chunk at byte {c.offset} is misplaced")
             if _HDR.unpack_from(d, ioff)[0] != Opcode.MESSAGE_INDEX:
@@ -309,6 +311,28 @@ def _summary_records(
         _judge_data_crc(s, data_crc.result())
     if not s.channels and s.chunks:
         _walk_chunks_for_channels(s)
+
+
+def _indexes_placed(d: Any, chunk_indexes: list[ChunkIndex], data_end: int) -> bool:
+    """Whether every message index offset of ``chunk_indexes`` is after its chunk (as the
+    chunk index gives its length) and before ``data_end``, at a message index record. Why:
+    the same check one offset at a time was 14,000 ``struct`` calls for the benchmark log's
+    1000 chunks (0.01 s before the first batch could start); when this holds, the per-chunk
+    loop skips it, and when it does not, the loop checks each offset as before and says
+    which one is wrong, in the same order, so the notes are the same."""
+    ioffs = [o for ci in chunk_indexes for o in (ci.message_index_offsets or {}).values()]
+    if not ioffs:
+        return True
+    counts = [len(ci.message_index_offsets or ()) for ci in chunk_indexes]
+    try:  # (offsets past 2**63: the loop says what is wrong)
+        ends = np.repeat(np.array([ci.chunk_start_offset + ci.chunk_length
+                                   for ci in chunk_indexes], dtype=np.int64), counts)  # fmt: skip
+        at = np.array(ioffs, dtype=np.int64)
+    except (OverflowError, ValueError):
+        return False
+    if not ((ends <= at) & (at < data_end)).all():
+        return False
+    return bool((np.frombuffer(d, dtype=np.uint8)[at] == Opcode.MESSAGE_INDEX).all())
 
 
 _CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")

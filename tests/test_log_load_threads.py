@@ -168,3 +168,57 @@ def test_fresh_arrays_are_writable_views_of_their_own_memory() -> None:
     assert int(a.sum()) == 7 * 15
     assert mcapscan.fresh(0, np.uint8).size == 0
 
+
+def _summary_with(offset_of: Any) -> bytes:
+    """golden.mcap with the first message index offset of its second chunk index set to
+    ``offset_of(chunk offset, chunk length, offset)`` (the footer's summary CRC zeroed)."""
+    data = bytearray(GOLDEN.read_bytes())
+    fpos = len(data) - 8 - mcapscan.FOOTER_SIZE
+    summary_start = int.from_bytes(data[fpos + 9 : fpos + 17], "little")
+    data[fpos + 25 : fpos + 29] = bytes(4)  # no summary CRC: the chunk indexes are read
+    pos, seen = summary_start, 0
+    while pos < fpos:
+        opcode = data[pos]
+        length = int.from_bytes(data[pos + 1 : pos + 9], "little")
+        if opcode == 0x08:  # a chunk index
+            seen += 1
+            if seen == 2:
+                body = pos + 9
+                chunk = int.from_bytes(data[body + 16 : body + 24], "little")
+                size = int.from_bytes(data[body + 24 : body + 32], "little")
+                at = body + 36 + 2  # the first entry's offset (after its channel id)
+                old = int.from_bytes(data[at : at + 8], "little")
+                data[at : at + 8] = offset_of(chunk, size, old).to_bytes(8, "little")
+                return bytes(data)
+        pos += 9 + length
+    raise AssertionError("no second chunk index")
+
+
+@pytest.mark.parametrize("case", ["misplaced", "no index there", "past 2**63"])
+def test_message_index_offsets_checked_at_once_say_what_the_loop_says(
+    case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The summary's message index offsets, checked in one pass, give the notes of the
+    check one offset at a time (which says which one is wrong)."""
+    offset_of = {
+        "misplaced": lambda chunk, size, old: chunk + size // 2,
+        "no index there": lambda chunk, size, old: old + 1,
+        "past 2**63": lambda chunk, size, old: 2**63 + 5,
+    }[case]
+    path = tmp_path / "summary.mcap"
+    path.write_bytes(_summary_with(offset_of))
+
+    def scanned() -> tuple[Any, ...]:
+        s = mcapscan.scan(path)
+        try:
+            return ([(d.check, d.note) for d in s.damage], s.walked, s.verified,
+                    [(c.offset, c.length) for c in s.chunks])  # fmt: skip
+        finally:
+            s.close()
+
+    got = scanned()
+    assert got[0][0][0] == "summary" and got[1]  # set aside, the data section walked
+    assert ("misplaced" in got[0][0][1]) == (case != "no index there")
+    monkeypatch.setattr(mcapscan, "_indexes_placed", lambda *a: False)
+    assert scanned() == got
+    assert outcome(path)["problems"][0][0] == "summary"
