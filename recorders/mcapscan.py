@@ -824,11 +824,6 @@ _POOL: ThreadPoolExecutor | None = None
 _WORKERS = max(1, min(8, os.cpu_count() or 1))
 
 
-def in_background(fn: Any, *args: Any) -> Future[Any]:
-    """``fn(*args)`` on one of the worker threads (for work that releases the GIL)."""
-    return _pool().submit(fn, *args)
-
-
 def _pool() -> ThreadPoolExecutor:
     global _POOL
     if _POOL is None:

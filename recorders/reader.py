@@ -17,7 +17,10 @@ complete chunk is read, ``recovered`` is set and ``recovery_note`` says how much
 from __future__ import annotations
 
 import json
+import mmap
 import struct
+import sys
+import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,7 +56,6 @@ from .mcapscan import (
     Scan,
     corrupt_as_log_error,
     fresh,
-    in_background,
     iter_batches,
     message_at,
     scan,
@@ -685,18 +687,26 @@ class _Table:
             self.block = np.empty((len(numeric), 0), dtype=np.uint64)
             self.codes = {k: np.empty(0, dtype=np.uint32) for k in names}
         self.n = 0
-        # Why: the columns' first touch (a page fault per 4 KB, 0.04 s for the benchmark
-        # log's 64 MB) was in the compiled decode, after numba's start-up; a worker thread
-        # touches them before, while that start-up runs (numpy's fill releases the GIL). At
-        # most _PREFAULT bytes: a summary may count more messages than the file holds.
+        # Why: the columns' first touch (a page fault per 4 KB, 0.03-0.04 s for the
+        # benchmark log's 64 MB) was in the compiled decode, after numba's start-up; while
+        # that start-up runs (a cold load()), a thread of its own touches them (numpy's fill
+        # releases the GIL). Not a chunk worker's: there it held up the first batch. Not
+        # when numba is started: the decode comes at once, and touching them first only
+        # competes with it. At most _PREFAULT bytes: a summary's count is only a hint.
         rows = min(capacity, _PREFAULT // max(1, 8 * len(numeric) + 4 * len(names)))
-        parts = [row[:rows] for row in self.block] + [c[:rows] for c in self.codes.values()]
-        self._touched = in_background(_touch, parts) if rows else None
+        whole = rows == capacity  # (then each array at once)
+        parts = ([self.block, *self.codes.values()] if whole else
+                 [row[:rows] for row in self.block] + [c[:rows] for c in self.codes.values()])
+        self._touching: threading.Thread | None = None
+        if rows and wirekernel.starting():
+            self._touching = threading.Thread(target=_touch, args=(parts,),
+                                              name="bbs-touch", daemon=True)  # fmt: skip
+            self._touching.start()
 
     def _ready(self) -> None:
-        if self._touched is not None:
-            self._touched.result()
-            self._touched = None
+        if self._touching is not None:
+            self._touching.join()
+            self._touching = None
 
     def reserve(self, m: int) -> int:
         """Room for ``m`` more rows; the first one's index."""
@@ -726,8 +736,22 @@ _PREFAULT = 1 << 28
 
 
 def _touch(parts: list[np.ndarray]) -> None:
+    """Fault in the pages of each array (written: they are the columns to be), in one
+    ``madvise(MADV_POPULATE_WRITE)`` per array where the kernel has it (Linux 5.14: half
+    the cost of a fault per page, measured), else by writing zeros."""
     for a in parts:
-        a.fill(0)
+        m: Any = a.base
+        while isinstance(m, np.ndarray):
+            m = m.base
+        try:
+            if not (_MADV_POPULATE_WRITE and isinstance(m, mmap.mmap) and a.nbytes == len(m)):
+                raise OSError("not a whole mapping")
+            m.madvise(_MADV_POPULATE_WRITE, 0, len(m))
+        except (OSError, ValueError, AttributeError):
+            a.fill(0)
+
+
+_MADV_POPULATE_WRITE = getattr(mmap, "MADV_POPULATE_WRITE", 23 if sys.platform == "linux" else 0)
 
 
 # the compiled decoder's columns, in order: (field name, what the column holds); a name

@@ -222,3 +222,17 @@ def test_message_index_offsets_checked_at_once_say_what_the_loop_says(
     monkeypatch.setattr(mcapscan, "_indexes_placed", lambda *a: False)
     assert scanned() == got
     assert outcome(path)["problems"][0][0] == "summary"
+
+
+def test_touching_the_columns_leaves_them_zero_and_writable() -> None:
+    """Whole mappings are populated at once, parts of one (and numpy's own arrays) written;
+    either way the columns read as zeros until the decode writes them."""
+    from recorders.reader import _touch
+
+    whole = mcapscan.fresh((2, 1000), np.uint64)
+    part = mcapscan.fresh(4096, np.uint32)[:100]
+    own = np.ones(10, dtype=np.uint32)
+    _touch([whole, part, own])
+    assert not whole.any() and not part.any() and not own.any()
+    whole[1, 999] = 5
+    assert int(whole.sum()) == 5
