@@ -33,7 +33,7 @@ from .shapley import (
     loo_generic,
     loo_table,
     shapley_generic,
-    shapley_slots,
+    shapley_loo_slots,
     shapley_table,
 )
 from .ticks import TickWeights, live_table, on_slots, resolve, slot_table, tick_weights
@@ -137,15 +137,17 @@ def analyze_effector(
     if pol.batch is not None:
         # the batch form over the shared live table, with masks (shapley.py)
         lt = live_table(prep, effector, pol)
-        loo = loo_table(lt, spec, pol, tw.value)
         if shapley and nb <= max_shapley and on_slots(prep, pol):
-            # Equation 1 over a slot table: every coalition fused at once
-            phi = shapley_slots(slot_table(prep, effector), spec, prep.p_max)
-        elif shapley and nb <= max_shapley and n_votes * (1 << nb) <= BATCH_BUDGET:
-            phi = shapley_table(lt, spec, pol)
-        elif shapley and nb <= max_shapley:
-            note = (f"Shapley values under {pol.name!r} on {effector!r} skipped: "
-                    f"{1 << nb} runs over {n_votes} votes exceed the budget")  # fmt: skip
+            # Equation 1 over a slot table: every coalition fused at once, the
+            # leave-one-out coalitions among them
+            phi, loo = shapley_loo_slots(slot_table(prep, effector), spec, prep.p_max)
+        else:
+            loo = loo_table(lt, spec, pol, tw.value)
+            if shapley and nb <= max_shapley and n_votes * (1 << nb) <= BATCH_BUDGET:
+                phi = shapley_table(lt, spec, pol)
+            elif shapley and nb <= max_shapley:
+                note = (f"Shapley values under {pol.name!r} on {effector!r} skipped: "
+                        f"{1 << nb} runs over {n_votes} votes exceed the budget")  # fmt: skip
     else:
         assert tw.value is not None
         loo = loo_generic(prep, effector, pol, tw.value, tw.behaviors)

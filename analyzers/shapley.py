@@ -102,20 +102,31 @@ def shapley_slots(table: SlotTable, spec: EffectorSpec, p_max: float) -> np.ndar
     """Exact Shapley values (nb, n) of the ``weighted`` output over a slot table (the
     compiled kernel of ``shapley_kernel.py``: one pass over the ticks, every coalition's
     output the replayer's to the bit)."""
+    return shapley_loo_slots(table, spec, p_max)[0]
+
+
+def shapley_loo_slots(
+    table: SlotTable, spec: EffectorSpec, p_max: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`shapley_slots` and the leave-one-out distances (:func:`loo_table`'s, to the
+    bit), from the same pass: each coalition without one behavior is among those the kernel
+    fuses. Why: a second pass per behavior over the live table cost about a fifth of a
+    report's analysis."""
     from .shapley_kernel import shapley_weighted
 
     nb, n = table.live.shape
     if nb == 0:
-        return np.zeros((0, n))
+        return np.zeros((0, n)), np.zeros((0, n))
     w = np.array([math.factorial(s) * math.factorial(nb - s - 1) / math.factorial(nb)
                   for s in range(nb)] + [0.0])  # fmt: skip
     phi = np.zeros((nb, n))
+    loo = np.zeros((nb, n))
     first = _clip(spec.idle.value, spec.lo, spec.hi)
     shapley_weighted(np.ascontiguousarray(table.live), np.ascontiguousarray(table.priority),
                      np.ascontiguousarray(table.value), np.ascontiguousarray(table.src),
                      float(p_max), float(spec.lo), float(spec.hi), spec.idle.rule == "fixed",
-                     float(first), w, phi)  # fmt: skip
-    return phi
+                     float(first), w, phi, loo)  # fmt: skip
+    return phi, loo
 
 
 def _clip(x: float, lo: float, hi: float) -> float:

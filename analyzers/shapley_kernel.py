@@ -21,10 +21,13 @@ from bbs_replay.policies.kernels import clamp  # the replayer's own, so the same
 
 
 @njit(cache=True, nogil=True)
-def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, weights, phi):
+def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, weights, phi,
+                     loo):
     """``phi[j, i]``: behavior ``j``'s Shapley value of the closeness game at tick ``i``
     (``w(S) = -|out(S) - out(all)|``); ``weights[s] = s! (n-s-1)! / n!``. ``fixed``: the
-    idle rule is a fixed value (``first``, clamped), else hold (``first`` before any)."""
+    idle rule is a fixed value (``first``, clamped), else hold (``first`` before any).
+    ``loo[j, i]``: ``|out(all) - out(all without j)|``, the leave-one-out distance (the
+    coalition without ``j`` is one of those fused here: no second pass for it)."""
     nb, n = live.shape
     k = 1 << nb
     num = np.zeros(k)
@@ -108,6 +111,8 @@ def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, we
         grand = out[k - 1]
         for s in range(k):
             dist[s] = abs(out[s] - grand)
+        for j in range(nb):
+            loo[j, i] = dist[k - 1 - (1 << j)]
         for j in range(nb):
             h = 1 << j
             acc = 0.0

@@ -217,6 +217,38 @@ def test_a_coalition_over_the_shared_live_table_is_a_replay_of_its_votes_alone(
         assert_same(fuse_table(table, prep.specs[eff], pol, include=mask), ref)
 
 
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(agents())
+def test_the_shapley_kernels_leave_one_out_is_the_live_tables_bit_for_bit(
+    case: tuple[Agent, int],
+) -> None:
+    """The report takes ``weighted``'s leave-one-out distances from the Shapley kernel's
+    coalitions (``shapley_loo_slots``) instead of one masked pass per behavior over the live
+    table (``loo_table``): the same bits, and the same Shapley values as ``shapley_slots``."""
+
+    from analyzers.influence import analyze_effector
+    from analyzers.shapley import loo_table, shapley_loo_slots, shapley_slots
+    from analyzers.ticks import slot_table
+    from bbs_replay.policies import get_policy
+    from bbs_replay.replay import fuse_table, live_table
+
+    agent, seed = case
+    log = run_log(agent, seed, duration_s=2.0)
+    prep = prepare(log)
+    pol = get_policy("weighted")
+    for eff in prep.specs:
+        if not prep.supersede:
+            continue  # the slot table is weighted-with-supersede's (on_slots)
+        spec = prep.specs[eff]
+        table = live_table(prep, eff, pol)
+        full = fuse_table(table, spec, pol).value
+        phi, loo = shapley_loo_slots(slot_table(prep, eff), spec, prep.p_max)
+        assert loo.tobytes() == loo_table(table, spec, pol, full).tobytes()
+        assert phi.tobytes() == shapley_slots(slot_table(prep, eff), spec, prep.p_max).tobytes()
+        ei = analyze_effector(prep, eff, pol)
+        assert ei.loo.tobytes() == loo.tobytes()
+
+
 def test_an_overflowing_weighted_mean_is_idle_in_both_engines_as_live() -> None:
     """p*x overflows to ±inf, their sum is NaN: the live effector refuses the value and
     holds idle (a fault event); both replay engines do the same, with the same error."""
