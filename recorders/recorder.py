@@ -365,6 +365,8 @@ class McapRecorder(BaseSink):
         self.metadata = {k: dict(v) for k, v in (metadata or {}).items()}
         self._stream: IO[bytes] | None = None
         self._owns_stream = False
+        #: the file ``path`` names, already open (``recorders.process``'s writer is handed it)
+        self._opened: IO[bytes] | None = None
         self._w: ChunkedWriter | None = None
         self._schemas: SchemaSet | None = None
         self._schema_ids: dict[str, int] = {}
@@ -423,10 +425,13 @@ class McapRecorder(BaseSink):
         self._schemas = SchemaSet(sensors, self.world_codec.proto_files)
         self._world_enc = self.world_codec.encoder(self._schemas.message_class)
         if isinstance(self.path, str | Path):
-            try:
-                self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
-            except OSError as err:
-                raise WriteError(self.path, err) from err
+            if self._opened is not None:  # opened by another process (recorders.process)
+                self._stream, self._opened = self._opened, None
+            else:
+                try:
+                    self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
+                except OSError as err:
+                    raise WriteError(self.path, err) from err
             self._owns_stream = True
         else:
             self._stream = self.path

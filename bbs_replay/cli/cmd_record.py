@@ -37,6 +37,13 @@ from .params import Duration
     show_default=True, help="Chunk compression.",
 )  # fmt: skip
 @click.option(
+    "--writer", type=click.Choice(["auto", "process", "inline"]), default="auto",
+    show_default=True,
+    help="Where a simulated run's log is encoded and written: a writer process (off the "
+    "simulation's core), in the simulation's process, or auto: a process when more than one "
+    "core is available. The log's bytes are the same.",
+)  # fmt: skip
+@click.option(
     "--realtime", is_flag=True,
     help="Run against the wall clock (the world stepped in real time), recorded without "
     "blocking the components.",
@@ -49,12 +56,24 @@ def record_cmd(
     duration: int | None,
     policy: str | None,
     compression: str,
+    writer: str,
     realtime: bool,
 ) -> None:
     """Run a simulation and record every reading, vote, output and event to an MCAP log.
     Ctrl-C, SIGTERM and SIGHUP stop it with the log finished (exit status 130, 143, 129)."""
+    from recorders import process
     from recorders.recorder import McapRecorder
     from recorders.threaded import ThreadedRecorder
+
+    # Why a writer process by default: encoding and writing the log on the simulation's core
+    # costs about 40% of a recorded run's wall time, in a writer process on a free core under
+    # 20% (docs/benchmarks.md); started first, it imports while the simulation is built.
+    use_writer = not realtime and (
+        writer == "process" or (writer == "auto" and process.usable_cores() > 1)
+    )
+    target = log_target(output, force)
+    if use_writer:
+        process.prestart()
 
     from ..sim import build, load_scenario, warm_up
     from ..sim.scenario import check_run_length
@@ -66,7 +85,6 @@ def record_cmd(
         stop_status,
     )
 
-    target = log_target(output, force)
     sc = load_scenario(scenario)
     if duration is not None:
         check_run_length(sc.config, duration / NS_PER_S, "--duration")
@@ -76,6 +94,10 @@ def record_cmd(
     if realtime:
         warm_up(sc)  # the compiled simulation ready before the wall clock starts
         rec = ThreadedRecorder(target, compression=compression, geometry=setup.world.geometry())
+    elif use_writer:
+        rec = process.ProcessRecorder(
+            target, compression=compression, geometry=setup.world.geometry()
+        )
     else:
         rec = McapRecorder(target, compression=compression, geometry=setup.world.geometry())
     done = {"t": 0}

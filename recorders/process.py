@@ -1,0 +1,600 @@
+"""``ProcessRecorder``: record a simulated run in a writer process, off the simulation's core.
+
+Why a process: an :class:`~recorders.recorder.McapRecorder` called on the simulation's
+thread costs about 40% of a recorded default run (encoding each reading, vote, output and
+world snapshot, the MCAP framing, the index, zstd), and a recorder called once per record
+cannot go below about 21-24% in Python (``bench_sim.py --floor``: a sink that only packs each
+call's values). A thread does not help: the encoding holds the GIL. ROS's ``rosbag record``
+is a process of its own for the same reason. Here the simulation's side only appends each
+call's object to a list (the sink's ``reading``, ``vote``, ``output`` and ``event`` *are*
+``list.append``), and once per simulated second (``batch_ns``) turns the batch into plain
+tuples, ``marshal``\\ s it and writes it to a socket; the writer process rebuilds the very
+same calls and feeds them, in the same order, to an ``McapRecorder``. Same calls, same
+recorder: the same bytes as recording in-process (``tests/test_process_recorder.py``
+compares them), so ``bbs record`` may use either.
+
+Why a fresh interpreter, not ``fork``: a forked writer shares the simulation's pages, and
+every page the simulation then writes is copied (about 1,100 copy-on-write faults in a
+default run) on top of forking a 180 MB process: 7-10 ms a run, half of what recording in a
+writer saves. The writer is started when the recorder is made (``subprocess``, so its
+imports, about 0.2 s of CPU, run on the other core while the caller builds its simulation),
+then waits for the run; the file is opened here at ``start`` (an error then is raised at once,
+as before) and its descriptor handed to the writer.
+
+What it costs and when to use it: the simulation's side pays about 15% of a recorded run
+(the calls, the tuples, ``marshal``, the socket) and the writer's work runs on another core,
+so a recorded run's wall time falls when a core is free. The total CPU is *higher* than
+in-process (the writer's start-up, the batches serialized and read once more): where every
+core is already busy (a sweep's workers) record in-process. ``bbs record`` uses this recorder
+for a simulated run when the process may use more than one core, ``McapRecorder`` otherwise.
+
+Semantics kept from the in-process recorder:
+
+- **Errors.** A write error (a full disk) or an encoding error in the writer (a reading that
+  does not fit its declared fields: :class:`~bbs_replay.errors.ConfigError`) is sent back and
+  raised here, the same exception with the same one-line message, from the next batch's call
+  or from ``finish``: at most ``batch_ns`` of simulated time after the offending call, where
+  the in-process recorder raised at the call. The writer records nothing after the offending
+  record and finishes the file as the in-process recorder does (after a write error: keeps
+  the chunks already written, for ``bbs recover``).
+- **Signals.** The writer ignores SIGINT, SIGTERM and SIGHUP (a Ctrl-C reaches the whole
+  process group): the simulation's side stops the run and ``finish`` tells the writer to
+  finish the file. If this process dies (killed, crashed), the writer reads the end of the
+  socket, finishes the file with what it has (``interrupted`` in its summary) and exits.
+- **Memory flat.** One batch is buffered here; the socket gives back-pressure when the writer
+  falls behind; the writer's memory is the recorder's.
+
+Not for real-time runs (use :class:`~recorders.threaded.ThreadedRecorder`): batches are cut
+by log time, and the data a sensor returns must not be changed after the call for up to a
+batch (true of the simulation's sensors and world, which build new values at each sample).
+A target without a file descriptor (``io.BytesIO``), options that do not pickle (a world
+codec object of the caller's), or a writer that cannot be started: recorded in this process
+(:attr:`inline`), the same bytes.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import marshal
+import os
+import pickle
+import select
+import socket
+import struct
+import subprocess
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
+
+from bbs_replay.errors import BBSError, ConfigError, LogError, WriteError
+from bbs_replay.records import EffectorOutput, Event, Mode, Reading
+from bbs_replay.sinks import BaseSink, RunInfo, RunSummary
+from bbs_replay.vote import Vote
+
+from .recorder import McapRecorder
+
+# frames to the writer: kind (1 byte) and payload length (u32), then the payload
+_FRAME = struct.Struct("<BI")
+#: the writer's messages back: u32 length, then a pickled (what, value)
+_U32 = struct.Struct("<I")
+_BATCH_MARSHAL, _BATCH_PICKLE, _FLUSH, _FINISH, _START = range(5)
+_SOCKET_BUFFER = 1 << 20  # about 100 batches
+#: the writer's first lines: signals ignored before anything else, then this package
+_BOOT = (
+    "import signal\n"
+    "for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):\n"
+    "    signal.signal(s, signal.SIG_IGN)\n"
+    "import sys\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "from recorders.process import serve\n"
+    "serve(int(sys.argv[2]))\n"
+)
+_ROOT = str(Path(__file__).resolve().parent.parent)
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return os.cpu_count() or 1
+
+
+class ProcessRecorder(BaseSink):
+    """Record a simulated run to ``path`` (or an open binary file) in a writer process.
+
+    Takes the :class:`~recorders.recorder.McapRecorder` options (``compression``,
+    ``chunk_size``, ``geometry``, ``world``, ``metadata``, ...) and writes the same bytes it
+    would; see the module's docstring for what differs (where errors surface). After
+    ``finish``, :attr:`counts`, :attr:`summary` and :attr:`last_t_ns` are the writer's, and
+    :attr:`writer_cpu_s` its CPU time (its start-up included: :attr:`writer_startup_cpu_s`).
+    """
+
+    def __init__(
+        self,
+        path: str | Path | IO[bytes],
+        *,
+        batch_ns: int = 1_000_000_000,
+        **recorder_options: Any,
+    ) -> None:
+        if isinstance(batch_ns, bool) or not isinstance(batch_ns, int) or batch_ns < 1:
+            raise ConfigError(f"batch_ns must be an int >= 1, got {batch_ns!r}")
+        self.recorder = McapRecorder(path, **recorder_options)  # the options checked here
+        self.path = path
+        self.batch_ns = batch_ns
+        self._buf: list[Any] = []
+        # Why ``vote`` and ``event`` are bound ``list.append``s: the sink's calls run 12,000
+        # times a default run on the simulation's thread, and a C call costs a fraction of a
+        # Python method (the kind of each record is told from its type when the batch is
+        # shipped). ``reading``, ``output`` and ``world`` are methods that also cut the batch
+        # (every agent has an effector, and the sensors sample whether a world exists or
+        # not, so the buffer stays bounded: about 1.5 ms a run more than appends alone).
+        self.vote = self._buf.append  # type: ignore[method-assign,assignment]
+        self.event = self._buf.append  # type: ignore[method-assign,assignment]
+        self._next_ship = 0
+        self._proc: subprocess.Popen[bytes] | None = None
+        self._sock: socket.socket | None = None
+        self._fd = -1
+        self._inbox = bytearray()  # the writer's messages, as they come
+        self._pending = b""  # the frame being written, and how much of it is
+        self._off = 0
+        self._error: BaseException | None = None
+        self._raised = False
+        self._ready = False
+        self.inline = False
+        self.counts = dict(self.recorder.counts)
+        self.finished = False
+        self.summary: RunSummary | None = None
+        self.last_t_ns = 0
+        self.start_ns: int | None = None
+        self.writer_cpu_s = 0.0
+        self.writer_startup_cpu_s = 0.0
+        self._options = b""
+        try:
+            self._options = pickle.dumps(recorder_options, protocol=pickle.HIGHEST_PROTOCOL)
+            pickle.loads(self._options)
+        except Exception:  # e.g. a world codec object of the caller's: in this process
+            self._inline()
+            return
+        if not isinstance(path, str | Path) and not _has_fileno(path):
+            self._inline()
+            return
+        self._spawn()
+
+    def _spawn(self) -> None:
+        if _SPARE:
+            self._proc, self._sock = _SPARE.pop()
+            self._fd = self._sock.fileno()
+            return
+        writer = _start_writer()
+        if writer is None:
+            self._inline()
+            return
+        self._proc, self._sock = writer
+        self._fd = self._sock.fileno()
+
+    def _close(self) -> None:
+        if self._sock is not None:
+            with contextlib.suppress(OSError):
+                self._sock.close()
+        self._sock = None
+        self._fd = -1
+        if self._proc is not None:
+            _reap(self._proc)
+            self._proc = None
+
+    def _inline(self) -> None:
+        """Record in this process (no writer): the recorder's own methods."""
+        self.inline = True
+        rec = self.recorder
+        for name in ("reading", "vote", "output", "event", "world"):
+            setattr(self, name, getattr(rec, name))
+
+    def ready(self, timeout: float | None = None) -> bool:
+        """Wait until the writer has started (imported what it needs); ``True`` if it has.
+        Only for measuring: the run never needs to wait (its batches queue)."""
+        if self.inline or self._ready:
+            return True
+        if self._fd < 0 or not select.select([self._fd], [], [], timeout)[0]:
+            return False
+        self._collect(block=False)
+        return self._ready
+
+    # -- this process's side
+    def start(self, run: RunInfo) -> None:
+        if run.clock != "sim":
+            raise ConfigError(
+                "ProcessRecorder records simulated runs; use ThreadedRecorder in real time"
+            )
+        if self.inline:
+            self.recorder.start(run)
+            self.start_ns, self.last_t_ns = run.start_ns, run.start_ns
+            return
+        assert self._sock is not None
+        path = self.path
+        opened: IO[bytes] | None = None
+        if isinstance(path, str | Path):
+            try:
+                opened = open(path, "wb")  # noqa: SIM115 - closed once handed over, below
+            except OSError as err:
+                raise WriteError(path, err) from err
+            fd, name = opened.fileno(), str(path)
+        else:
+            path.flush()
+            fd, name = path.fileno(), str(getattr(path, "name", "<stream>"))
+        self.start_ns = self.last_t_ns = run.start_ns
+        self._next_ship = run.start_ns + self.batch_ns
+        try:
+            try:
+                socket.send_fds(self._sock, [b"S"], [fd])
+            except OSError:  # the writer is gone before it began: record here instead
+                self._close()
+                self._inline()
+                if opened is not None:
+                    opened.close()
+                    opened = None
+                self.recorder.start(run)
+                return
+            self._send(_START, pickle.dumps((name, self._options, run)))
+        finally:
+            if opened is not None:
+                opened.close()  # the writer holds its own descriptor of the file
+
+    def reading(self, reading: Reading) -> None:
+        self._buf.append(reading)
+        if reading.t_ns >= self._next_ship:
+            self._next_ship = reading.t_ns + self.batch_ns
+            self._ship()
+
+    def output(self, output: EffectorOutput) -> None:
+        self._buf.append(output)
+        if output.t_ns >= self._next_ship:
+            self._next_ship = output.t_ns + self.batch_ns
+            self._ship()
+
+    def world(self, t_ns: int, snapshot: Mapping[str, Any]) -> None:
+        self._buf.append((t_ns, snapshot))
+        if t_ns >= self._next_ship:
+            self._next_ship = t_ns + self.batch_ns
+            self._ship()
+
+    def flush(self) -> None:
+        """Send what is buffered and have the writer close its open chunk."""
+        if self.inline:
+            self.recorder.flush()
+        elif self._fd >= 0 and not self.finished and self.start_ns is not None:
+            self._ship()
+            self._send(_FLUSH, b"")
+
+    def _ship(self, check: bool = True) -> None:
+        """Send the buffered calls as one batch; raise an error the writer reported."""
+        buf = self._buf
+        if buf:
+            # Why plain tuples: ``marshal`` (about 1.4x faster than ``pickle`` here, and no
+            # Python call per record) takes only exact built-in types; the writer tells the
+            # kinds apart by their lengths (vote 8, output 7, event 4, reading 3, snapshot 2).
+            vote_t, reading_t, output_t = Vote, Reading, EffectorOutput
+            items: list[Any] = []
+            add = items.append
+            for x in buf:
+                c = type(x)
+                if c is reading_t:
+                    add((x.sensor, x.t_ns, x.data))
+                elif c is output_t:
+                    add((x.effector, x.t_ns, x.value, int(x.mode), x.n_live, x.winner,
+                         x.clamped))  # fmt: skip
+                elif c is vote_t:
+                    add(tuple(x))
+                elif c is tuple:
+                    add(x)
+                elif c is Event:
+                    add((x.t_ns, x.kind, x.component, x.detail))
+                else:  # a subclass, from a user's code: kept as it is, pickled
+                    add(x)
+            buf.clear()
+            try:
+                payload, kind = marshal.dumps(items), _BATCH_MARSHAL
+            except ValueError:  # not plain values (numpy scalars, a user's mapping...)
+                payload = pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
+                kind = _BATCH_PICKLE
+            self._send(kind, payload)
+        if check:
+            self._check()
+
+    def _send(self, kind: int, payload: bytes) -> None:
+        self._write(_FRAME.pack(kind, len(payload)) + payload)
+
+    def _write(self, data: bytes) -> None:
+        """Write ``data`` whole to the writer (blocking: back-pressure). A signal's exception
+        (a second Ctrl-C) may cut it: the rest is kept and goes first at the next write
+        (``finish`` writes one)."""
+        if self._off < len(self._pending):
+            data = self._pending[self._off :] + data
+        self._pending, self._off = data, 0
+        view = memoryview(data)
+        try:
+            while self._off < len(data):
+                self._off += os.write(self._fd, view[self._off :])
+        except OSError as err:  # the writer is gone
+            self._pending, self._off = b"", 0
+            self._collect(block=True)
+            if self._error is None:
+                self._error = WriteError(self._name(), OSError(
+                    f"the writer process died ({err.strerror or err})"))  # fmt: skip
+            self._raise()
+        self._pending, self._off = b"", 0
+
+    def _name(self) -> str:
+        p = self.path
+        return str(p) if isinstance(p, str | Path) else str(getattr(p, "name", "<stream>"))
+
+    def _check(self) -> None:
+        if self._error is None and self._fd >= 0 and select.select([self._fd], [], [], 0)[0]:
+            self._collect(block=False)
+        if self._error is not None and not self._raised:
+            self._raise()
+
+    def _raise(self) -> None:
+        assert self._error is not None
+        self._raised = True
+        raise self._error
+
+    def _collect(self, block: bool) -> None:
+        """Read the writer's messages: ``ready``, an ``error``, and (``block``: until) its
+        final result, ``done`` (or the end of the socket: the writer is gone)."""
+        while self._fd >= 0:
+            while len(self._inbox) >= 4:  # whole messages first
+                (n,) = _U32.unpack_from(self._inbox)
+                if len(self._inbox) < 4 + n:
+                    break
+                what, value = pickle.loads(self._inbox[4 : 4 + n])
+                del self._inbox[: 4 + n]
+                if what == "ready":
+                    self._ready = True
+                    self.writer_startup_cpu_s = value
+                elif what == "error":
+                    if self._error is None:
+                        self._error = _rebuild(value)
+                elif what == "done":
+                    self.counts = value["counts"]
+                    self.summary = value["summary"]
+                    self.last_t_ns = value["last_t_ns"]
+                    self.writer_cpu_s = value["cpu_s"]
+                    return
+            if not block and not select.select([self._fd], [], [], 0)[0]:
+                return
+            try:
+                data = os.read(self._fd, 1 << 16)
+            except OSError:
+                return
+            if not data:
+                return  # the writer is gone
+            self._inbox += data
+
+    def finish(self, summary: RunSummary) -> None:
+        """Send the last batch and the summary, wait for the writer to finish the file,
+        then raise the writer's error if it is still unraised."""
+        if self.finished:
+            return
+        self.finished = True
+        if self.inline:
+            rec = self.recorder
+            rec.finish(summary)
+            self.counts, self.summary, self.last_t_ns = rec.counts, rec.summary, rec.last_t_ns
+            return
+        try:
+            if self.start_ns is not None:
+                with contextlib.suppress(BBSError, OSError):  # raised below, once finished
+                    self._ship(check=False)
+                    self._send(_FINISH, pickle.dumps(summary))
+            if self._sock is not None:
+                with contextlib.suppress(OSError):
+                    self._sock.shutdown(socket.SHUT_WR)  # the end of the batches
+            self._collect(block=True)
+        finally:
+            self._close()
+        if self.summary is None:
+            self.summary = summary
+        if self._error is not None and not self._raised:
+            self._raise()
+
+
+def _start_writer() -> tuple[subprocess.Popen[bytes], socket.socket] | None:
+    """A new writer process and this side's socket to it (``None`` if none can start)."""
+    ours, theirs = socket.socketpair()
+    try:
+        for s in (ours, theirs):
+            with contextlib.suppress(OSError):
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SOCKET_BUFFER)
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _SOCKET_BUFFER)
+        # a process group of its own: a Ctrl-C at the terminal is for this process, which
+        # stops the run and then tells the writer to finish (it also ignores the signals)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _BOOT, _ROOT, str(theirs.fileno())],
+            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, process_group=0,
+        )  # fmt: skip
+    except OSError:
+        ours.close()
+        return None
+    finally:
+        theirs.close()
+    return proc, ours
+
+
+#: writers started ahead (:func:`prestart`), for the next recorders made in this process
+_SPARE: list[tuple[subprocess.Popen[bytes], socket.socket]] = []
+
+
+def prestart() -> None:
+    """Start a writer process now, for the next :class:`ProcessRecorder` made in this
+    process. Why: the writer's imports take about 0.2 s of CPU; ``bbs record`` starts one
+    before it loads and builds the simulation (about as long), so that it is ready when the
+    run begins. An unused one exits when this process does; one is kept at most."""
+    if _SPARE:
+        return
+    writer = _start_writer()
+    if writer is not None:
+        _SPARE.append(writer)
+
+
+def _has_fileno(stream: Any) -> bool:
+    try:
+        stream.fileno()
+    except (AttributeError, OSError, ValueError):  # io.BytesIO: UnsupportedOperation
+        return False
+    return True
+
+
+#: writers that had finished their file but not yet exited when their recorder finished
+_UNREAPED: list[subprocess.Popen[bytes]] = []
+
+
+def _reap(proc: subprocess.Popen[bytes] | None = None) -> None:
+    """Collect the writers that have exited. Why not wait for ``proc``: the writer has
+    finished and closed the file before it says so (``done``); what is left is its exit,
+    which the run need not wait for (collected at the next recorder's finish, or at exit)."""
+    if proc is not None:
+        _UNREAPED.append(proc)
+    for p in list(_UNREAPED):
+        if p.poll() is not None:
+            _UNREAPED.remove(p)
+
+
+@atexit.register
+def _reap_all() -> None:
+    while _SPARE:  # unused: the end of its socket ends it
+        proc, sock = _SPARE.pop()
+        sock.close()
+        _UNREAPED.append(proc)
+    for p in _UNREAPED:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(timeout=10)
+    _UNREAPED.clear()
+
+
+def _rebuild(value: Any) -> BaseException:
+    cls, args, state = value
+    exc: BaseException = cls.__new__(cls)
+    exc.args = args
+    exc.__dict__.update(state)
+    return exc
+
+
+def _describe(err: BaseException) -> tuple[Any, ...]:
+    """The writer's error, for the other process to raise it again: the same class and
+    message (``WriteError`` and the others of ``bbs_replay.errors`` take other ``__init__``
+    arguments than their ``args``, so they are rebuilt from their state, not pickled)."""
+    value = (type(err), err.args, dict(err.__dict__))
+    try:
+        _rebuild(pickle.loads(pickle.dumps(value)))
+    except Exception:  # a class or state that does not pickle: its type and message
+        return (LogError, (f"the writer process: {type(err).__name__}: {err}",), {})
+    return value
+
+
+# -- the writer process
+def serve(fd: int) -> None:
+    """The writer's main (``_BOOT`` calls it): say it is ready, take the file and the run,
+    then feed the batches to an ``McapRecorder`` until told to finish, or until the other end
+    is closed (the simulation's process died: the file is finished as it is)."""
+    sock = socket.socket(fileno=fd)
+
+    def tell(what: str, value: Any) -> None:
+        data = pickle.dumps((what, value))
+        with contextlib.suppress(OSError):
+            sock.sendall(_U32.pack(len(data)) + data)
+
+    t = os.times()
+    tell("ready", t.user + t.system)
+    try:
+        _msg, fds, _flags, _addr = socket.recv_fds(sock, 1, 1)
+    except OSError:
+        return
+    if not fds:
+        return  # the recorder was never started
+    r = sock.makefile("rb", buffering=1 << 16)
+    rec: McapRecorder | None = None
+    failed = False
+    summary: RunSummary | None = None
+    read, unpack, loads = r.read, _FRAME.unpack, marshal.loads
+    vote_t, reading_t, output_t, event_t, mode_t = Vote, Reading, EffectorOutput, Event, Mode
+    while True:
+        head = read(_FRAME.size)
+        if len(head) < _FRAME.size:
+            break  # the simulation's process is gone
+        kind, n = unpack(head)
+        payload = read(n)
+        if len(payload) < n or kind > _START:
+            break  # cut short, or not a frame of this module: the end
+        if failed and kind != _FINISH:
+            continue  # nothing is recorded after the record that failed
+        try:
+            if kind == _BATCH_MARSHAL:
+                items = loads(payload)
+            elif kind == _BATCH_PICKLE:
+                items = pickle.loads(payload)
+            elif kind == _FINISH:
+                summary = pickle.loads(payload)
+                break
+            elif kind == _START:
+                name, options, run = pickle.loads(payload)
+        except Exception:  # a frame cut by a signal in the other process: the end
+            break
+        try:
+            if kind == _START:
+                rec = McapRecorder(name, **pickle.loads(options))
+                rec._opened = open(fds[0], "wb")  # noqa: SIM115 - the recorder closes it
+                rec.start(run)
+            elif kind == _FLUSH:
+                assert rec is not None
+                rec.flush()
+            else:
+                assert rec is not None
+                vote, output, reading = rec.vote, rec.output, rec.reading
+                for x in items:
+                    if type(x) is not tuple:
+                        _replay_one(rec, x)
+                        continue
+                    k = len(x)
+                    if k == 3:
+                        reading(reading_t(*x))
+                    elif k == 7:
+                        e, t, v, m, nl, w, c = x
+                        output(output_t(e, t, v, mode_t(m), nl, w, c))
+                    elif k == 8:
+                        vote(vote_t(*x))
+                    elif k == 2:
+                        rec.world(*x)
+                    else:
+                        rec.event(event_t(*x))
+        except Exception as err:
+            failed = True
+            tell("error", _describe(err))
+    if rec is None:
+        return
+    if summary is None:  # the other end closed without finishing: keep what was recorded
+        summary = RunSummary(end_ns=rec.last_t_ns, interrupted=True)
+    try:
+        rec.finish(summary)
+    except Exception as err:
+        if not failed:
+            tell("error", _describe(err))
+    t = os.times()
+    result = {
+        "counts": rec.counts, "summary": rec.summary, "last_t_ns": rec.last_t_ns,
+        "cpu_s": t.user + t.system,
+    }  # fmt: skip
+    tell("done", result)
+
+
+def _replay_one(rec: McapRecorder, x: Any) -> None:
+    if isinstance(x, Vote):
+        rec.vote(x)
+    elif isinstance(x, Reading):
+        rec.reading(x)
+    elif isinstance(x, EffectorOutput):
+        rec.output(x)
+    else:
+        rec.event(x)

@@ -1,0 +1,265 @@
+"""``ProcessRecorder`` (``bbs record``'s writer process) writes the bytes the in-process
+recorder writes, and keeps its error semantics: an encoding error and a full disk are the
+same one-line errors, a killed parent or a Ctrl-C still leave a finished file."""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import resource
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import tracemalloc
+from pathlib import Path
+from typing import Any
+
+import pytest
+import synthetic_agent as synthetic
+from click.testing import CliRunner
+
+from bbs_replay import MemorySink, seconds
+from bbs_replay.cli import main
+from bbs_replay.errors import ConfigError, WriteError
+from bbs_replay.records import Reading
+from bbs_replay.sim import build, load_scenario, simulate
+from recorders import process
+from recorders.info import summarize_run
+from recorders.process import ProcessRecorder
+from recorders.reader import load
+from recorders.recorder import McapRecorder
+
+ROOT = Path(__file__).resolve().parents[1]
+BBS = str(Path(sys.executable).parent / "bbs")
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def record(cls: Any, path: Any, scenario: str, seed: int, policy: str | None = None,
+           **options: Any) -> Any:  # fmt: skip
+    sc = load_scenario(scenario)
+    rec = cls(path, geometry=build(sc).world.geometry(), **options)
+    simulate(sc, seed=seed, policy=policy, sinks=[rec])
+    return rec
+
+
+@pytest.mark.parametrize(
+    ("scenario", "seed", "policy", "compression"),
+    [
+        ("default", 1, None, "zstd"),
+        ("default", 7, "priority_wta", "lz4"),
+        ("harder", 3, None, "zstd"),
+        ("harder", 0, "consume_once", "none"),
+        ("fast_voter", 2, None, "zstd"),
+        ("fast_voter", 5, "plain_mean", "lz4"),
+    ],
+)
+def test_the_same_bytes_as_the_in_process_recorder(
+    tmp_path: Path, scenario: str, seed: int, policy: str | None, compression: str
+) -> None:
+    a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
+    inline = record(McapRecorder, a, scenario, seed, policy, compression=compression)
+    rec = record(ProcessRecorder, b, scenario, seed, policy, compression=compression)
+    assert not rec.inline and rec.writer_cpu_s > 0
+    assert digest(a) == digest(b)
+    assert rec.counts == inline.counts and rec.summary == inline.summary
+
+
+def test_small_batches_and_chunks_give_the_same_bytes(tmp_path: Path) -> None:
+    a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
+    record(McapRecorder, a, "default", 4, chunk_size=4096)
+    record(ProcessRecorder, b, "default", 4, chunk_size=4096, batch_ns=7_000_000)
+    assert digest(a) == digest(b)
+
+
+def test_an_agent_without_a_world_and_an_open_file(tmp_path: Path) -> None:
+    a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
+    synthetic.agent(3).run(seconds(20), seed=3, sinks=[McapRecorder(a)])
+    with open(b, "wb") as f:
+        rec = ProcessRecorder(f)
+        synthetic.agent(3).run(seconds(20), seed=3, sinks=[rec])
+    assert not rec.inline and digest(a) == digest(b)
+
+
+def test_a_stream_without_a_descriptor_is_recorded_in_this_process(tmp_path: Path) -> None:
+    a = tmp_path / "inline.mcap"
+    record(McapRecorder, a, "default", 2)
+    buf = io.BytesIO()
+    rec = record(ProcessRecorder, buf, "default", 2)
+    assert rec.inline and buf.getvalue() == a.read_bytes()
+
+
+def test_a_real_time_run_is_refused() -> None:
+    from bbs_replay.sinks import RunInfo
+
+    run = RunInfo("0", "weighted", 100.0, True, 0, 1, {"components": []}, clock="wall")
+    rec = ProcessRecorder(io.BytesIO())
+    with pytest.raises(ConfigError, match="ThreadedRecorder"):
+        rec.start(run)
+
+
+def calls_of(seconds_: int) -> tuple[MemorySink, list[tuple[str, Any]]]:
+    mem = MemorySink()
+    synthetic.agent(5).run(seconds(seconds_), seed=5, sinks=[mem])
+    calls: list[tuple[str, Any]] = [("reading", r) for r in mem.readings]
+    calls += [("vote", v) for v in mem.votes] + [("output", o) for o in mem.outputs]
+    calls.sort(key=lambda c: c[1].t_ns if c[0] != "vote" else c[1].arrival_ns)
+    return mem, calls
+
+
+def feed(rec: Any, mem: MemorySink, calls: list[tuple[str, Any]], bad_at: int) -> str:
+    """The calls, a reading of a sensor the run does not have at ``bad_at``, as a runtime
+    would make them: the first error stops the run and the sink is finished."""
+    assert mem.run is not None and mem.summary is not None
+    rec.start(mem.run)
+    try:
+        try:
+            for i, (kind, x) in enumerate(calls):
+                if i == bad_at:
+                    rec.reading(Reading("nosuch", x.t_ns if kind != "vote" else x.arrival_ns, {}))
+                getattr(rec, kind)(x)
+        finally:
+            rec.finish(mem.summary)
+    except ConfigError as err:
+        return str(err)
+    raise AssertionError("no error")
+
+
+def test_an_encoding_error_is_the_same_error_and_keeps_what_was_recorded(
+    tmp_path: Path,
+) -> None:
+    mem, calls = calls_of(20)
+    a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
+    want = feed(McapRecorder(a), mem, calls, bad_at=len(calls) // 2)
+    got = feed(ProcessRecorder(b), mem, calls, bad_at=len(calls) // 2)
+    assert got == want == "sensor 'nosuch' is not in the run's agent"
+    assert digest(a) == digest(b)  # the records before the bad one, and the summary
+    assert 0 < load(b).votes.height < len(mem.votes)
+
+
+def test_a_full_disk_is_the_same_one_line_error(tmp_path: Path) -> None:
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full here")
+    target = tmp_path / "run.mcap"
+    target.symlink_to("/dev/full")
+    messages = []
+    for cls in (McapRecorder, ProcessRecorder):
+        with pytest.raises(WriteError) as err:
+            record(cls, target, "default", 1)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] == f"{target}: cannot write: No space left on device"
+
+
+def test_a_disk_that_fills_up_keeps_the_complete_chunks(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the writer inherits a file size limit: its writes past it fail (EFBIG) as on a full disk
+    monkeypatch.setattr(process, "_SPARE", [])
+    path = tmp_path / "run.mcap"
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, hard))
+    try:
+        sc = load_scenario("default")
+        rec = ProcessRecorder(path, geometry=build(sc).world.geometry(), chunk_size=8192)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    with pytest.raises(WriteError, match=rf"^{path}: cannot write: File too large$"):
+        simulate(sc, seed=1, sinks=[rec])
+    log = load(path)  # the chunks completed before the error are read back
+    assert log.recovered and log.votes.height > 50
+    fixed = tmp_path / "fixed.mcap"
+    res = CliRunner().invoke(main, ["recover", str(path), "-o", str(fixed)])
+    assert res.exit_code == 0, res.output
+    assert load(fixed).votes.equals(log.votes)  # a whole file of the same records
+
+
+def test_the_writer_finishes_the_file_when_the_simulation_is_killed(tmp_path: Path) -> None:
+    path = tmp_path / "killed.mcap"
+    script = textwrap.dedent(f"""
+        import os, signal
+        from bbs_replay.sim import build, load_scenario, simulate
+        from recorders.process import ProcessRecorder
+        sc = load_scenario("default")
+        rec = ProcessRecorder({str(path)!r}, geometry=build(sc).world.geometry())
+        def progress(t):
+            if t > 60e9:
+                print(rec._proc.pid, flush=True)
+                os.kill(os.getpid(), signal.SIGKILL)
+        simulate(sc, seed=1, sinks=[rec], progress=progress)
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=ROOT, timeout=120, check=False)  # fmt: skip
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    writer = int(proc.stdout.split()[0])
+    deadline = time.monotonic() + 60
+    while Path(f"/proc/{writer}").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    log = load(path)
+    assert not log.recovered  # finished by the writer: a whole file
+    info = summarize_run(path)
+    assert info["interrupted"] is True
+    assert 50 < log.votes["arrival_ns"].max() / 1e9 < 62  # type: ignore[operator]
+
+
+def long_scenario(tmp_path: Path) -> Path:
+    text = (ROOT / "fixtures" / "scenarios" / "default.toml").read_text()
+    text = text.replace("length_m = 200.0", "length_m = 30000.0")
+    text = text.replace("dock = { x = 195.0", "dock = { x = 29995.0")
+    text = text.replace("duration_s = 240.0", "duration_s = 36000.0")
+    assert "36000" in text and "29995" in text
+    out = tmp_path / "long.toml"
+    out.write_text(text)
+    return out
+
+
+@pytest.mark.parametrize("writer", ["process", "inline"])
+def test_ctrl_c_during_bbs_record_leaves_a_finished_log(tmp_path: Path, writer: str) -> None:
+    out = tmp_path / "run.mcap"
+    cmd = [BBS, "record", "-o", str(out), "--scenario", str(long_scenario(tmp_path)),
+           "--writer", writer]  # fmt: skip
+    # a session of its own, signalled as a terminal does: the whole foreground group
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (out.exists() and out.stat().st_size > 50_000):  # recording
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    os.killpg(proc.pid, signal.SIGINT)
+    for child in children:  # the writer ignores it even when it reaches it
+        os.kill(int(child), signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "(SIGINT)" in stderr and "is finished" in stderr and "Traceback" not in stderr
+    assert len(children) == (1 if writer == "process" else 0)
+    log = load(out)
+    assert not log.recovered and log.votes.height > 0
+    assert summarize_run(out)["interrupted"] is True
+
+
+def test_bbs_record_writes_the_same_bytes_with_either_writer(tmp_path: Path) -> None:
+    hashes = []
+    for writer in ("process", "inline"):
+        out = tmp_path / f"{writer}.mcap"
+        res = CliRunner().invoke(main, ["record", "-o", str(out), "--seed", "3", "--writer",
+                                        writer, "--compression", "lz4"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        hashes.append(digest(out))
+    assert hashes[0] == hashes[1]
+
+
+def test_memory_on_the_simulations_side_is_flat_in_the_runs_length(tmp_path: Path) -> None:
+    peaks = []
+    for secs in (60, 600):
+        rec = ProcessRecorder(tmp_path / f"{secs}.mcap")
+        tracemalloc.start()
+        synthetic.agent(1).run(seconds(secs), seed=1, sinks=[rec])
+        peaks.append(tracemalloc.get_traced_memory()[1])
+        tracemalloc.stop()
+    assert peaks[1] < peaks[0] * 1.5 + 200_000, peaks
