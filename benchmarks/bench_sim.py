@@ -37,14 +37,27 @@ from typing import Any
 
 
 def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
+    import recorders
     from bbs_replay import MemorySink
     from bbs_replay.sim import build, load_scenario, simulate
     from recorders.recorder import McapRecorder
 
+    try:  # (a baseline tree from before the writer process has none)
+        from recorders import process
+    except ImportError:
+        ProcessRecorder = None  # noqa: N806
+    else:  # (an editable install may find this tree's module for a baseline tree)
+        same_tree = Path(process.__file__).parent == Path(recorders.__file__).parent
+        ProcessRecorder = process.ProcessRecorder if same_tree else None  # noqa: N806
+
     sc = load_scenario(scenario)
     geometry = build(sc).world.geometry()
-    walls = {"no sink": 0.0, "MemorySink": 0.0, "McapRecorder": 0.0}
+    labels = ["no sink", "MemorySink", "McapRecorder"]
+    if ProcessRecorder is not None:
+        labels.append("ProcessRecorder")
+    walls = dict.fromkeys(labels, 0.0)
     cpus = dict.fromkeys(walls, 0.0)  # this process's CPU time: steadier on a shared machine
+    writer_cpu = writer_startup = 0.0  # the writer processes' (ProcessRecorder)
     sim_ns = events = 0
     with tempfile.TemporaryDirectory() as d:
         simulate(sc, seed=0, policy=policy)  # warm up (imports, caches)
@@ -54,18 +67,27 @@ def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
                     sinks: list[Any] = []
                 elif label == "MemorySink":
                     sinks = [MemorySink()]
-                else:
+                elif label == "McapRecorder":
                     sinks = [McapRecorder(Path(d) / f"{seed}.mcap", geometry=geometry)]
+                else:
+                    # as ``bbs record`` makes it: before the simulation is built, so that the
+                    # writer has started (0.2 s of imports, on the other core) by the run
+                    assert ProcessRecorder is not None
+                    sinks = [ProcessRecorder(Path(d) / f"p{seed}.mcap", geometry=geometry)]
+                    sinks[0].ready(timeout=30)
                 t0, c0 = time.perf_counter(), time.process_time()
                 s = simulate(sc, seed=seed, policy=policy, sinks=sinks)
                 walls[label] += time.perf_counter() - t0
                 cpus[label] += time.process_time() - c0
+                if label == "ProcessRecorder":
+                    writer_cpu += sinks[0].writer_cpu_s - sinks[0].writer_startup_cpu_s
+                    writer_startup += sinks[0].writer_startup_cpu_s
             sim_ns += s.end_ns
             events += s.readings + s.votes + s.outputs
     sim_s = sim_ns / 1e9
     import bbs_replay
 
-    return {
+    out = {
         "tree": str(Path(bbs_replay.__file__).parent.parent),
         "sim_s": sim_s,
         "seeds": seeds,
@@ -76,6 +98,20 @@ def measure(scenario: str, seeds: int, policy: str) -> dict[str, Any]:
         "cpu_x": {k: sim_s / v for k, v in cpus.items()},
         "cpu_share": (cpus["McapRecorder"] - cpus["no sink"]) / cpus["McapRecorder"],
     }
+    if ProcessRecorder is not None:
+        w, c, bare = walls["ProcessRecorder"], cpus["ProcessRecorder"], cpus["no sink"]
+        out["process"] = {
+            "share": (w - walls["no sink"]) / w,  # what bbs record's user waits for
+            "cpu_share": (c - bare) / c,  # the simulation's process alone
+            # all the CPU recording costs (this process's extra and the writer's, its
+            # start-up apart) against all the CPU of the recorded run
+            "total_cpu_share": (c - bare + writer_cpu) / (c + writer_cpu),
+            "writer_cpu_ms": writer_cpu / seeds * 1000,
+            "writer_startup_cpu_ms": writer_startup / seeds * 1000,
+            "inline_cpu_ms": (cpus["McapRecorder"] - bare) / seeds * 1000,
+            "process_cpu_ms": (c - bare + writer_cpu) / seeds * 1000,
+        }
+    return out
 
 
 def recording_memory(lengths_s: tuple[int, ...] = (60, 960, 3840)) -> None:
@@ -88,20 +124,28 @@ def recording_memory(lengths_s: tuple[int, ...] = (60, 960, 3840)) -> None:
     import synthetic_agent as synthetic
 
     from bbs_replay import seconds
+    from recorders.process import ProcessRecorder
     from recorders.recorder import McapRecorder
 
     with tempfile.TemporaryDirectory() as d:
         for secs in lengths_s:
             peaks = []
-            for sinks in ([], [McapRecorder(Path(d) / "m.mcap")]):
+            writer = None
+            for sinks in ([], [McapRecorder(Path(d) / "m.mcap")],
+                          [ProcessRecorder(Path(d) / "p.mcap")]):  # fmt: skip
                 tracemalloc.start()
                 s = synthetic.agent(1).run(seconds(secs), seed=1, sinks=sinks)
                 peaks.append(tracemalloc.get_traced_memory()[1])
                 tracemalloc.stop()
+                if sinks and isinstance(sinks[0], ProcessRecorder):
+                    writer = sinks[0].writer_maxrss_kb / 1024
             n = s.readings + s.votes + s.outputs
             extra = (peaks[1] - peaks[0]) / 1e6
+            side = (peaks[2] - peaks[0]) / 1e6
             print(f"recording {secs:5d} s of the synthetic agent ({n:,} records): peak "
-                  f"{extra:.2f} MB above the run without a recorder")  # fmt: skip
+                  f"{extra:.2f} MB above the run without a recorder; ProcessRecorder "
+                  f"{side:.2f} MB on the simulation's side, the writer's peak RSS "
+                  f"{writer:.1f} MB")  # fmt: skip
 
 
 def floor(scenario: str, seeds: int, policy: str, rounds: int) -> None:
@@ -186,9 +230,19 @@ def show(r: dict[str, Any], prefix: str = "") -> None:
             f"({wall / r['seeds']:.3f} s per run): {r['x'][label]:6.0f}x real time, "
             f"{r['events'] / wall:,.0f} readings+votes+outputs/s"
         )
-    print(f"{prefix}recording share of a recorded run: {r['share']:.1%} (target <= 20%)")
+    print(f"{prefix}recording share of a recorded run, McapRecorder: {r['share']:.1%}")
     cx = ", ".join(f"{k} {v:.0f}x" for k, v in r["cpu_x"].items())
     print(f"{prefix}by CPU time: {cx}; recording share {r['cpu_share']:.1%}")
+    if "process" in r:
+        show_process(r["process"], prefix)
+
+
+def show_process(p: dict[str, float], prefix: str = "") -> None:
+    print(f"{prefix}ProcessRecorder (bbs record): recording share of the wall time "
+          f"{p['share']:.1%} (target <= 20%); of this process's CPU {p['cpu_share']:.1%}; of "
+          f"all the CPU {p['total_cpu_share']:.1%} (recording {p['process_cpu_ms']:.0f} ms of "
+          f"CPU a run, in-process {p['inline_cpu_ms']:.0f} ms; the writer's start-up "
+          f"{p['writer_startup_cpu_ms']:.0f} ms more, once per recording)")  # fmt: skip
 
 
 def main() -> None:
@@ -237,6 +291,12 @@ def main() -> None:
             print(f"  {k:>12}: {med[name][k]:6.0f}x real time ({xs})")
         shares = ", ".join(f"{r['share']:.1%}" for r in rs)
         print(f"  recording share: {med[name]['share']:.1%} ({shares})")
+        if all("process" in r for r in rs):
+            p = {k: statistics.median(r["process"][k] for r in rs) for k in rs[0]["process"]}
+            show_process(p, "  medians: ")
+            ps = ", ".join(f"{r['process']['share']:.1%}" for r in rs)
+            pc = ", ".join(f"{r['process']['total_cpu_share']:.1%}" for r in rs)
+            print(f"  ProcessRecorder wall shares ({ps}); of all the CPU ({pc})")
         if all("cpu_x" in r for r in rs):  # (a baseline from before this figure has none)
             med[name]["cpu no sink"] = statistics.median(r["cpu_x"]["no sink"] for r in rs)
             cx = ", ".join(f"{r['cpu_x']['no sink']:.0f}" for r in rs)
@@ -245,6 +305,8 @@ def main() -> None:
             print(f"  by CPU time: no sink {med[name]['cpu no sink']:.0f}x ({cx}); "
                   f"recording share {cshare:.1%} ({cs})")  # fmt: skip
     for k in runs["baseline"][0]["x"]:
+        if k not in med["this tree"]:
+            continue
         print(f"ratio {k}: {med['this tree'][k] / med['baseline'][k]:.2f}x the baseline")
     if all("cpu no sink" in m for m in med.values()):
         r = med["this tree"]["cpu no sink"] / med["baseline"]["cpu no sink"]

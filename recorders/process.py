@@ -6,27 +6,33 @@ world snapshot, the MCAP framing, the index, zstd), and a recorder called once p
 cannot go below about 21-24% in Python (``bench_sim.py --floor``: a sink that only packs each
 call's values). A thread does not help: the encoding holds the GIL. ROS's ``rosbag record``
 is a process of its own for the same reason. Here the simulation's side only appends each
-call's object to a list (the sink's ``reading``, ``vote``, ``output`` and ``event`` *are*
-``list.append``), and once per simulated second (``batch_ns``) turns the batch into plain
-tuples, ``marshal``\\ s it and writes it to a socket; the writer process rebuilds the very
-same calls and feeds them, in the same order, to an ``McapRecorder``. Same calls, same
-recorder: the same bytes as recording in-process (``tests/test_process_recorder.py``
+call's object to a list (``vote`` and ``event`` *are* ``list.append``; ``reading``,
+``output`` and ``world`` also cut the batch), and every ``batch_ns`` of simulated time turns
+the batch into plain tuples, ``marshal``-s it and writes it to a socket; the writer process
+rebuilds the very same calls and feeds them, in the same order, to an ``McapRecorder``. Same
+calls, same recorder: the same bytes as recording in-process (``tests/test_process_recorder.py``
 compares them), so ``bbs record`` may use either.
 
 Why a fresh interpreter, not ``fork``: a forked writer shares the simulation's pages, and
 every page the simulation then writes is copied (about 1,100 copy-on-write faults in a
-default run) on top of forking a 180 MB process: 7-10 ms a run, half of what recording in a
-writer saves. The writer is started when the recorder is made (``subprocess``, so its
-imports, about 0.2 s of CPU, run on the other core while the caller builds its simulation),
-then waits for the run; the file is opened here at ``start`` (an error then is raised at once,
-as before) and its descriptor handed to the writer.
+default run) on top of forking a 180 MB process: 7-10 ms a run, a third of what recording in
+a writer saves. The writer is started when the recorder is made, or before (:func:`prestart`;
+``subprocess``, its imports about 0.2 s of CPU on the other core while the caller builds its
+simulation), then waits for the run; the file is opened here at ``start`` (an error then is
+raised at once, as before) and its descriptor handed to the writer.
 
-What it costs and when to use it: the simulation's side pays about 15% of a recorded run
-(the calls, the tuples, ``marshal``, the socket) and the writer's work runs on another core,
-so a recorded run's wall time falls when a core is free. The total CPU is *higher* than
-in-process (the writer's start-up, the batches serialized and read once more): where every
-core is already busy (a sweep's workers) record in-process. ``bbs record`` uses this recorder
-for a simulated run when the process may use more than one core, ``McapRecorder`` otherwise.
+Why batches of 4 simulated seconds (``batch_ns``): each write to the socket wakes the
+writer, and a wake-up across cores costs the simulation's side tens of µs on this kind of
+virtual machine; 1 s batches cost about 4 ms of CPU a default run more than 2-8 s ones
+(measured: 126, 123, 122 and 122 ms). Four seconds of records are a few hundred objects.
+
+What it costs and when to use it: the simulation's side pays about 18-20% of a recorded run
+(the calls and the snapshots the runtime builds for any sink, the tuples, ``marshal``, the
+socket) and the writer's work runs on another core, so a recorded run's wall time falls when
+a core is free. The total CPU is *higher* than in-process (the writer's start-up, the batches
+serialized and read once more): where every core is already busy (a sweep's workers) record
+in-process. ``bbs record`` uses this recorder for a simulated run when the process may use
+more than one core, ``McapRecorder`` otherwise (``--writer`` chooses).
 
 Semantics kept from the in-process recorder:
 
@@ -109,14 +115,15 @@ class ProcessRecorder(BaseSink):
     ``chunk_size``, ``geometry``, ``world``, ``metadata``, ...) and writes the same bytes it
     would; see the module's docstring for what differs (where errors surface). After
     ``finish``, :attr:`counts`, :attr:`summary` and :attr:`last_t_ns` are the writer's, and
-    :attr:`writer_cpu_s` its CPU time (its start-up included: :attr:`writer_startup_cpu_s`).
+    :attr:`writer_cpu_s` its CPU time (its start-up included: :attr:`writer_startup_cpu_s`)
+    and :attr:`writer_maxrss_kb` its peak resident memory.
     """
 
     def __init__(
         self,
         path: str | Path | IO[bytes],
         *,
-        batch_ns: int = 1_000_000_000,
+        batch_ns: int = 4_000_000_000,
         **recorder_options: Any,
     ) -> None:
         if isinstance(batch_ns, bool) or not isinstance(batch_ns, int) or batch_ns < 1:
@@ -151,6 +158,7 @@ class ProcessRecorder(BaseSink):
         self.start_ns: int | None = None
         self.writer_cpu_s = 0.0
         self.writer_startup_cpu_s = 0.0
+        self.writer_maxrss_kb = 0
         self._options = b""
         try:
             self._options = pickle.dumps(recorder_options, protocol=pickle.HIGHEST_PROTOCOL)
@@ -362,6 +370,7 @@ class ProcessRecorder(BaseSink):
                     self.summary = value["summary"]
                     self.last_t_ns = value["last_t_ns"]
                     self.writer_cpu_s = value["cpu_s"]
+                    self.writer_maxrss_kb = value["maxrss_kb"]
                     return
             if not block and not select.select([self._fd], [], [], 0)[0]:
                 return
@@ -581,10 +590,13 @@ def serve(fd: int) -> None:
     except Exception as err:
         if not failed:
             tell("error", _describe(err))
+    import resource
+
     t = os.times()
     result = {
         "counts": rec.counts, "summary": rec.summary, "last_t_ns": rec.last_t_ns,
         "cpu_s": t.user + t.system,
+        "maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
     }  # fmt: skip
     tell("done", result)
 
