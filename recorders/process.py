@@ -31,8 +31,8 @@ What it costs and when to use it: the simulation's side pays about 18-20% of a r
 socket) and the writer's work runs on another core, so a recorded run's wall time falls when
 a core is free. The total CPU is *higher* than in-process (the writer's start-up, the batches
 serialized and read once more): where every core is already busy (a sweep's workers) record
-in-process. ``bbs record`` uses this recorder for a simulated run when the process may use
-more than one core, ``McapRecorder`` otherwise (``--writer`` chooses).
+in-process. ``bbs record`` uses this recorder for a simulated run when a core is free
+(:func:`a_core_is_free`), ``McapRecorder`` otherwise (``--writer`` chooses).
 
 Semantics kept from the in-process recorder:
 
@@ -106,6 +106,22 @@ def usable_cores() -> int:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # not Linux
         return os.cpu_count() or 1
+
+
+def a_core_is_free() -> bool:
+    """Whether a writer process would have a core to itself: more than one usable core and,
+    by the last minute's load average, at least about one of them idle. Why the load: with
+    every core busy the writer's start-up (0.2 s of CPU) and its work compete with the
+    simulation, and a default ``bbs record`` took 1.3 s of wall time against 1.0 s in one
+    process (load average 2.5 on 2 cores)."""
+    cores = usable_cores()
+    if cores < 2:
+        return False
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):  # no load average here: the cores decide
+        return True
+    return load <= cores - 0.5
 
 
 class ProcessRecorder(BaseSink):

@@ -263,3 +263,14 @@ def test_memory_on_the_simulations_side_is_flat_in_the_runs_length(tmp_path: Pat
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
     assert peaks[1] < peaks[0] * 1.5 + 200_000, peaks
+
+
+def test_auto_uses_a_writer_only_when_a_core_is_free(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(process, "usable_cores", lambda: 2)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.4, 0.0, 0.0))
+    assert process.a_core_is_free()
+    monkeypatch.setattr(os, "getloadavg", lambda: (2.5, 0.0, 0.0))  # both cores busy
+    assert not process.a_core_is_free()
+    monkeypatch.setattr(process, "usable_cores", lambda: 1)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
+    assert not process.a_core_is_free()

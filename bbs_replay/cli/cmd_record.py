@@ -40,8 +40,9 @@ from .params import Duration
     "--writer", type=click.Choice(["auto", "process", "inline"]), default="auto",
     show_default=True,
     help="Where a simulated run's log is encoded and written: a writer process (off the "
-    "simulation's core), in the simulation's process, or auto: a process when more than one "
-    "core is available. The log's bytes are the same.",
+    "simulation's core), in the simulation's process, or auto: a process when a core is "
+    "free (more than one usable, and the last minute's load average leaving about one "
+    "idle). The log's bytes are the same.",
 )  # fmt: skip
 @click.option(
     "--realtime", is_flag=True,
@@ -66,10 +67,11 @@ def record_cmd(
     from recorders.threaded import ThreadedRecorder
 
     # Why a writer process by default: encoding and writing the log on the simulation's core
-    # costs about 40% of a recorded run's wall time, in a writer process on a free core under
-    # 20% (docs/benchmarks.md); started first, it imports while the simulation is built.
+    # costs about 40% of a recorded run's wall time, in a writer process on a free core about
+    # 20% (docs/benchmarks.md); started first, it imports while the simulation is built. With
+    # no core free it only adds its start-up and its work to the simulation's: in-process then.
     use_writer = not realtime and (
-        writer == "process" or (writer == "auto" and process.usable_cores() > 1)
+        writer == "process" or (writer == "auto" and process.a_core_is_free())
     )
     target = log_target(output, force)
     if use_writer:
