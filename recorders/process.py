@@ -19,7 +19,8 @@ default run) on top of forking a 180 MB process: 7-10 ms a run, a third of what 
 a writer saves. The writer is started when the recorder is made, or before (:func:`prestart`;
 ``subprocess``, its imports about 0.2 s of CPU on the other core while the caller builds its
 simulation), then waits for the run; the file is opened here at ``start`` (an error then is
-raised at once, as before) and its descriptor handed to the writer.
+raised at once, as before) and its descriptor handed to the writer, which writes the header
+and the run's metadata (an error there, such as a world codec's, comes back as below).
 
 Why batches of 4 simulated seconds (``batch_ns``): each write to the socket wakes the
 writer, and a wake-up across cores costs the simulation's side tens of µs on this kind of
@@ -182,7 +183,9 @@ class ProcessRecorder(BaseSink):
         except Exception:  # e.g. a world codec object of the caller's: in this process
             self._inline()
             return
-        if not isinstance(path, str | Path) and not _has_fileno(path):
+        if not hasattr(socket, "send_fds") or (
+            not isinstance(path, str | Path) and not _has_fileno(path)
+        ):  # no descriptors to hand over (Windows), or a target that has none
             self._inline()
             return
         self._spawn()

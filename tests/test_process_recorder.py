@@ -274,3 +274,16 @@ def test_auto_uses_a_writer_only_when_a_core_is_free(monkeypatch: pytest.MonkeyP
     monkeypatch.setattr(process, "usable_cores", lambda: 1)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert not process.a_core_is_free()
+
+
+def test_bbs_record_to_standard_output_through_the_writer(tmp_path: Path) -> None:
+    out = tmp_path / "stdout.mcap"
+    with open(out, "wb") as f:
+        proc = subprocess.run(
+            [BBS, "record", "-o", "-", "--seed", "2", "--writer", "process"], stdout=f,
+            stderr=subprocess.PIPE, text=True, timeout=120, check=False,
+        )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    inline = tmp_path / "inline.mcap"
+    record(McapRecorder, inline, "default", 2)
+    assert digest(out) == digest(inline)
