@@ -71,6 +71,7 @@ import socket
 import struct
 import subprocess
 import sys
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -88,6 +89,8 @@ _FRAME = struct.Struct("<BI")
 _U32 = struct.Struct("<I")
 _BATCH_MARSHAL, _BATCH_PICKLE, _FLUSH, _FINISH, _START = range(5)
 _SOCKET_BUFFER = 1 << 20  # about 100 batches
+#: how long ``start`` waits for the writer's ``ready`` before recording in this process
+_READY_TIMEOUT_S = 5.0
 #: the writer's first lines: signals ignored before anything else, then this package
 _BOOT = (
     "import signal\n"
@@ -167,6 +170,8 @@ class ProcessRecorder(BaseSink):
         self._error: BaseException | None = None
         self._raised = False
         self._ready = False
+        self._done = False  # the writer's ``done`` arrived: the file is finished
+        self._eof = False  # the writer's end of the socket is closed
         self.inline = False
         self.counts = dict(self.recorder.counts)
         self.finished = False
@@ -202,15 +207,44 @@ class ProcessRecorder(BaseSink):
         self._proc, self._sock = writer
         self._fd = self._sock.fileno()
 
-    def _close(self) -> None:
+    def _close(self, kill: bool = False) -> None:
         if self._sock is not None:
             with contextlib.suppress(OSError):
                 self._sock.close()
         self._sock = None
         self._fd = -1
         if self._proc is not None:
+            if kill:
+                with contextlib.suppress(OSError):
+                    self._proc.kill()
             _reap(self._proc)
             self._proc = None
+
+    def _wait_ready(self, timeout: float) -> bool:
+        """Wait at most ``timeout`` seconds for the writer's ``ready``; ``False`` if it did
+        not come (the writer died starting, or is stuck)."""
+        deadline = time.monotonic() + timeout
+        while not self._ready and not self._eof and self._fd >= 0:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([self._fd], [], [], left)[0]:
+                return False
+            self._collect(block=False)
+        return self._ready
+
+    def _gone(self) -> WriteError:
+        """The error for a writer that ended without finishing the file."""
+        how = "ended"
+        if self._proc is not None:
+            try:
+                code = self._proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                code = None
+            if code is not None and code < 0:
+                how = f"was killed by {_signal_name(-code)}"
+            elif code is not None:
+                how = f"exited (status {code})"
+        return WriteError(self._name(), OSError(
+            f"the writer process {how} before finishing the file"))  # fmt: skip
 
     def _inline(self) -> None:
         """Record in this process (no writer): the recorder's own methods."""
@@ -240,6 +274,12 @@ class ProcessRecorder(BaseSink):
             self.start_ns, self.last_t_ns = run.start_ns, run.start_ns
             return
         assert self._sock is not None
+        if not self._wait_ready(_READY_TIMEOUT_S):  # died starting, or stuck: record here
+            self._close(kill=True)
+            self._inline()
+            self.recorder.start(run)
+            self.start_ns, self.last_t_ns = run.start_ns, run.start_ns
+            return
         path = self.path
         opened: IO[bytes] | None = None
         if isinstance(path, str | Path):
@@ -263,6 +303,7 @@ class ProcessRecorder(BaseSink):
                     opened.close()
                     opened = None
                 self.recorder.start(run)
+                self.start_ns, self.last_t_ns = run.start_ns, run.start_ns
                 return
             self._send(_START, pickle.dumps((name, self._options, run)))
         finally:
@@ -348,7 +389,7 @@ class ProcessRecorder(BaseSink):
             self._pending, self._off = b"", 0
             self._collect(block=True)
             if self._error is None:
-                self._error = WriteError(self._name(), OSError(
+                self._error = self._gone() if self._eof else WriteError(self._name(), OSError(
                     f"the writer process died ({err.strerror or err})"))  # fmt: skip
             self._raise()
         self._pending, self._off = b"", 0
@@ -360,6 +401,8 @@ class ProcessRecorder(BaseSink):
     def _check(self) -> None:
         if self._error is None and self._fd >= 0 and select.select([self._fd], [], [], 0)[0]:
             self._collect(block=False)
+            if self._eof and not self._done and self._error is None:
+                self._error = self._gone()  # died in the run: its file is not finished
         if self._error is not None and not self._raised:
             self._raise()
 
@@ -385,6 +428,7 @@ class ProcessRecorder(BaseSink):
                     if self._error is None:
                         self._error = _rebuild(value)
                 elif what == "done":
+                    self._done = True
                     self.counts = value["counts"]
                     self.summary = value["summary"]
                     self.last_t_ns = value["last_t_ns"]
@@ -396,9 +440,10 @@ class ProcessRecorder(BaseSink):
             try:
                 data = os.read(self._fd, 1 << 16)
             except OSError:
-                return
+                data = b""
             if not data:
-                return  # the writer is gone
+                self._eof = True  # the writer is gone
+                return
             self._inbox += data
 
     def finish(self, summary: RunSummary) -> None:
@@ -421,6 +466,10 @@ class ProcessRecorder(BaseSink):
                 with contextlib.suppress(OSError):
                     self._sock.shutdown(socket.SHUT_WR)  # the end of the batches
             self._collect(block=True)
+            if not self._done and self._error is None and self.start_ns is not None:
+                # the writer ended without ``done`` (killed, crashed): its file is not
+                # finished, and the run must not be reported as recorded
+                self._error = self._gone()
         finally:
             self._close()
         if self.summary is None:
@@ -500,6 +549,12 @@ def _reap_all() -> None:
         with contextlib.suppress(subprocess.TimeoutExpired):
             p.wait(timeout=10)
     _UNREAPED.clear()
+
+
+def _signal_name(signum: int) -> str:
+    from bbs_replay.stop import signal_name
+
+    return signal_name(signum)
 
 
 def _rebuild(value: Any) -> BaseException:

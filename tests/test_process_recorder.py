@@ -287,3 +287,90 @@ def test_bbs_record_to_standard_output_through_the_writer(tmp_path: Path) -> Non
     inline = tmp_path / "inline.mcap"
     record(McapRecorder, inline, "default", 2)
     assert digest(out) == digest(inline)
+
+
+#: a writer that says it is ready, then ends with status 3 without finishing any file
+DIES_AFTER_READY = (
+    "import os, pickle, socket, struct, sys\n"
+    "s = socket.socket(fileno=int(sys.argv[2]))\n"
+    "m = pickle.dumps(('ready', 0.0))\n"
+    "s.sendall(struct.pack('<I', len(m)) + m)\n"
+    "socket.recv_fds(s, 1, 1)\n"
+    "os._exit(3)\n"
+)
+
+
+def started(path: Path, seconds_: int = 20) -> tuple[ProcessRecorder, MemorySink, list[Any]]:
+    mem, calls = calls_of(seconds_)
+    rec = ProcessRecorder(path)
+    assert not rec.inline and rec.ready(30)
+    assert mem.run is not None
+    rec.start(mem.run)
+    assert not rec.inline
+    return rec, mem, calls
+
+
+def test_a_writer_killed_while_finishing_is_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import threading
+
+    monkeypatch.setattr(process, "_SPARE", [])
+    path = tmp_path / "run.mcap"
+    rec, mem, calls = started(path)
+    assert rec._proc is not None
+    pid = rec._proc.pid
+    os.kill(pid, signal.SIGSTOP)  # the batches queue in the socket; finish waits
+    for kind, x in calls:
+        getattr(rec, kind)(x)
+    threading.Timer(0.5, os.kill, (pid, signal.SIGKILL)).start()
+    assert mem.summary is not None
+    with pytest.raises(WriteError, match="the writer process was killed by SIGKILL before"):
+        rec.finish(mem.summary)
+
+
+def test_a_writer_killed_in_the_run_is_an_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(process, "_SPARE", [])
+    rec, mem, calls = started(tmp_path / "run.mcap")
+    assert rec._proc is not None
+    rec._proc.kill()
+    rec._proc.wait()
+    assert mem.summary is not None
+
+    def run() -> None:
+        try:
+            for kind, x in calls:
+                getattr(rec, kind)(x)
+        finally:
+            rec.finish(mem.summary)
+
+    with pytest.raises(WriteError, match="killed by SIGKILL before finishing the file"):
+        run()
+
+
+def test_bbs_record_fails_when_the_writer_ends_without_finishing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(process, "_SPARE", [])
+    monkeypatch.setattr(process, "_BOOT", DIES_AFTER_READY)
+    out = tmp_path / "run.mcap"
+    res = CliRunner().invoke(main, ["record", "-o", str(out), "--writer", "process",
+                                    "--duration", "30"])  # fmt: skip
+    assert res.exit_code == 1, res.output
+    assert "exited (status 3) before finishing the file" in res.output
+    assert "recorded" not in res.output and "Traceback" not in res.output
+
+
+@pytest.mark.parametrize("boot", ["import sys; sys.exit(2)", "import time; time.sleep(60)"])
+def test_a_writer_that_does_not_start_is_replaced_by_this_process(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, boot: str
+) -> None:
+    monkeypatch.setattr(process, "_SPARE", [])
+    monkeypatch.setattr(process, "_BOOT", boot)  # dies importing, or stuck
+    monkeypatch.setattr(process, "_READY_TIMEOUT_S", 1.0)
+    a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
+    record(McapRecorder, a, "default", 1)
+    rec = record(ProcessRecorder, b, "default", 1)
+    assert rec.inline and digest(a) == digest(b)
