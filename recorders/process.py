@@ -118,6 +118,8 @@ def a_core_is_free() -> bool:
     every core busy the writer's start-up (0.2 s of CPU) and its work compete with the
     simulation, and a default ``bbs record`` took 1.3 s of wall time against 1.0 s in one
     process (load average 2.5 on 2 cores)."""
+    if not hasattr(socket, "send_fds"):  # no descriptors to hand over (Windows): no writer
+        return False
     cores = usable_cores()
     if cores < 2:
         return False
@@ -181,6 +183,10 @@ class ProcessRecorder(BaseSink):
         self.writer_cpu_s = 0.0
         self.writer_startup_cpu_s = 0.0
         self.writer_maxrss_kb = 0
+        #: the writer was told to finish the file but this process stopped waiting (a
+        #: second Ctrl-C): the writer finishes it on its own; :attr:`counts` are then what
+        #: was sent to it
+        self.finishing = False
         self._options = b""
         try:
             self._options = pickle.dumps(recorder_options, protocol=pickle.HIGHEST_PROTOCOL)
@@ -217,6 +223,8 @@ class ProcessRecorder(BaseSink):
             if kill:
                 with contextlib.suppress(OSError):
                     self._proc.kill()
+            elif self.finishing:
+                _FINISHING.append(self._proc)
             _reap(self._proc)
             self._proc = None
 
@@ -343,24 +351,42 @@ class ProcessRecorder(BaseSink):
             # Why plain tuples: ``marshal`` (about 1.4x faster than ``pickle`` here, and no
             # Python call per record) takes only exact built-in types; the writer tells the
             # kinds apart by their lengths (vote 8, output 7, event 4, reading 3, snapshot 2).
+            # The counts as sent (the writer's replace them at ``done``): what the log holds
+            # if this process stops waiting for the writer (a second Ctrl-C in ``finish``).
             vote_t, reading_t, output_t = Vote, Reading, EffectorOutput
             items: list[Any] = []
             add = items.append
+            nr = no = nv = nw = 0
             for x in buf:
                 c = type(x)
                 if c is reading_t:
                     add((x.sensor, x.t_ns, x.data))
+                    nr += 1
                 elif c is output_t:
                     add((x.effector, x.t_ns, x.value, int(x.mode), x.n_live, x.winner,
                          x.clamped))  # fmt: skip
+                    no += 1
                 elif c is vote_t:
                     add(tuple(x))
+                    nv += 1
                 elif c is tuple:
                     add(x)
+                    nw += 1
                 elif c is Event:
                     add((x.t_ns, x.kind, x.component, x.detail))
                 else:  # a subclass, from a user's code: kept as it is, pickled
                     add(x)
+                    nr += isinstance(x, Reading)
+                    no += isinstance(x, EffectorOutput)
+                    nv += isinstance(x, Vote)
+            ne = len(buf) - nr - no - nv - nw
+            last = buf[-1]
+            if type(last) is tuple:
+                t = last[0]
+            elif isinstance(last, vote_t):
+                t = last.arrival_ns
+            else:
+                t = last.t_ns
             buf.clear()
             try:
                 payload, kind = marshal.dumps(items), _BATCH_MARSHAL
@@ -368,6 +394,13 @@ class ProcessRecorder(BaseSink):
                 payload = pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
                 kind = _BATCH_PICKLE
             self._send(kind, payload)
+            counts = self.counts  # counted once sent whole (a cut frame is dropped there)
+            counts["readings"] += nr
+            counts["outputs"] += no
+            counts["votes"] += nv
+            counts["world"] += nw
+            counts["events"] += ne
+            self.last_t_ns = max(self.last_t_ns, t)
         if check:
             self._check()
 
@@ -470,6 +503,9 @@ class ProcessRecorder(BaseSink):
                 # the writer ended without ``done`` (killed, crashed): its file is not
                 # finished, and the run must not be reported as recorded
                 self._error = self._gone()
+        except BaseException:  # a second Ctrl-C: the writer finishes the file on its own
+            self.finishing = self.start_ns is not None and not self._eof and not self._done
+            raise
         finally:
             self._close()
         if self.summary is None:
@@ -492,7 +528,7 @@ def _start_writer() -> tuple[subprocess.Popen[bytes], socket.socket] | None:
             [sys.executable, "-c", _BOOT, _ROOT, str(theirs.fileno())],
             pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, process_group=0,
         )  # fmt: skip
-    except OSError:
+    except Exception:  # OSError, or Windows' assertion on pass_fds: no writer
         ours.close()
         return None
     finally:
@@ -509,7 +545,7 @@ def prestart() -> None:
     process. Why: the writer's imports take about 0.2 s of CPU; ``bbs record`` starts one
     before it loads and builds the simulation (about as long), so that it is ready when the
     run begins. An unused one exits when this process does; one is kept at most."""
-    if _SPARE:
+    if _SPARE or not hasattr(socket, "send_fds"):  # a writer could not be handed a file
         return
     writer = _start_writer()
     if writer is not None:
@@ -539,15 +575,28 @@ def _reap(proc: subprocess.Popen[bytes] | None = None) -> None:
             _UNREAPED.remove(p)
 
 
+#: writers that were told to finish a file but whose ``done`` never came (a second Ctrl-C
+#: while ``finish`` waited): waited for at exit, so the file is whole when this process ends
+_FINISHING: list[subprocess.Popen[bytes]] = []
+
+
 @atexit.register
 def _reap_all() -> None:
-    while _SPARE:  # unused: the end of its socket ends it
+    """At exit: kill an unused spare writer (it has no file), wait only for a writer that is
+    still finishing a file (at most 10 s; a Ctrl-C ends the wait, without a traceback). The
+    others have finished theirs (``done``): nothing to wait for."""
+    while _SPARE:
         proc, sock = _SPARE.pop()
-        sock.close()
-        _UNREAPED.append(proc)
-    for p in _UNREAPED:
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            p.wait(timeout=10)
+        with contextlib.suppress(OSError):
+            sock.close()
+            proc.kill()
+    try:
+        for p in _FINISHING:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=10)
+    except KeyboardInterrupt:
+        pass
+    _FINISHING.clear()
     _UNREAPED.clear()
 
 

@@ -374,3 +374,87 @@ def test_a_writer_that_does_not_start_is_replaced_by_this_process(
     record(McapRecorder, a, "default", 1)
     rec = record(ProcessRecorder, b, "default", 1)
     assert rec.inline and digest(a) == digest(b)
+
+
+def test_at_exit_a_finished_writer_is_not_waited_for_and_a_spare_is_killed(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(process, "_SPARE", [])
+    monkeypatch.setattr(process, "_UNREAPED", [])
+    monkeypatch.setattr(process, "_FINISHING", [])
+    slow = subprocess.Popen(["sleep", "30"])  # a writer that sent ``done`` but lingers
+    process._UNREAPED.append(slow)  # type: ignore[arg-type]
+    process.prestart()
+    spare = process._SPARE[0][0]
+    finishing = subprocess.Popen(["sleep", "0.5"])  # one still finishing its file
+    process._FINISHING.append(finishing)  # type: ignore[arg-type]
+    t = time.monotonic()
+    process._reap_all()
+    try:
+        assert time.monotonic() - t < 5
+        assert finishing.returncode == 0  # waited for
+        assert spare.wait(timeout=5) == -signal.SIGKILL and slow.poll() is None
+    finally:
+        slow.kill()
+        slow.wait()
+
+
+def test_a_second_ctrl_c_while_the_writer_finishes_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    cmd = [BBS, "record", "-o", str(out), "--scenario", str(long_scenario(tmp_path)),
+           "--writer", "process"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (out.exists() and out.stat().st_size > 50_000):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    (writer,) = map(int, Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split())
+    os.kill(writer, signal.SIGSTOP)  # finish waits for it
+    try:
+        os.kill(proc.pid, signal.SIGINT)
+        time.sleep(1.5)
+        os.kill(proc.pid, signal.SIGINT)  # the second, while finish waits
+        time.sleep(0.3)
+    finally:
+        os.kill(writer, signal.SIGCONT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert "is being finished by the writer process" in stderr, stderr
+    votes = int(stderr.split("the log holds ")[1].split()[0])
+    log = load(out)  # whole when bbs record has exited: it waited for the writer
+    assert not log.recovered and log.votes.height == votes > 0
+
+
+def test_without_send_fds_no_writer_is_started(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import socket
+
+    monkeypatch.setattr(process, "_SPARE", [])
+    monkeypatch.delattr(socket, "send_fds")
+    monkeypatch.delattr(os, "getloadavg")  # Windows has neither
+    assert not process.a_core_is_free()
+    process.prestart()
+    assert process._SPARE == []
+    res = CliRunner().invoke(main, ["record", "-o", str(tmp_path / "a.mcap"), "--duration",
+                                    "5", "--writer", "process"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+
+
+def test_a_writer_that_cannot_be_spawned_records_here(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def popen(*args: Any, **kwargs: Any) -> Any:
+        raise AssertionError("pass_fds not supported on Windows.")  # as Windows' subprocess
+
+    monkeypatch.setattr(process, "_SPARE", [])
+    monkeypatch.setattr(process.subprocess, "Popen", popen)
+    process.prestart()
+    assert process._SPARE == []
+    a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
+    record(McapRecorder, a, "default", 1)
+    rec = record(ProcessRecorder, b, "default", 1)
+    assert rec.inline and digest(a) == digest(b)

@@ -32,10 +32,14 @@ def exit_interrupted(rec: Any, output: Path, status: int) -> NoReturn:
     t = (end - (rec.start_ns or 0)) / NS_PER_S
     why = signal_name(status - 128) if status > 128 else "a stop request"
     click.echo("", err=True)
+    # a second signal while a writer process finished the file: it finishes it on its own
+    # (bbs record waits for it as it exits), with what was sent to it
+    how = "is being finished by the writer process" if getattr(rec, "finishing", False) else (
+        "is finished")  # fmt: skip
     click.echo(
         f"interrupted at t={t:.2f} s ({why}); the log holds {c['votes']} votes, "
         f"{c['outputs']} outputs, {c['readings']} readings and {c['events']} events "
-        f"and is finished: {output}",
+        f"and {how}: {output}",
         err=True,
     )
     sys.exit(status)
