@@ -40,6 +40,33 @@ def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def through_a_writer(rec: ProcessRecorder) -> bool:
+    """Recorded by a writer process (not fallen back to this process)."""
+    return not rec.inline and rec.writer_cpu_s > 0
+
+
+#: ``bbs`` with each ProcessRecorder's writer reported on stderr once it finished
+BBS_TELLING = [
+    sys.executable,
+    "-c",
+    textwrap.dedent("""
+    import sys
+    from recorders import process
+    finish = process.ProcessRecorder.finish
+    def told(self, summary):
+        try:
+            finish(self, summary)
+        finally:
+            print(f"WRITER inline={self.inline} cpu={self.writer_cpu_s > 0}", file=sys.stderr)
+    process.ProcessRecorder.finish = told
+    sys.argv[0] = "bbs"
+    from bbs_replay._entry import main
+    main()
+"""),
+]
+WROTE_IT = "WRITER inline=False cpu=True"
+
+
 def record(cls: Any, path: Any, scenario: str, seed: int, policy: str | None = None,
            **options: Any) -> Any:  # fmt: skip
     sc = load_scenario(scenario)
@@ -73,8 +100,8 @@ def test_the_same_bytes_as_the_in_process_recorder(
 def test_small_batches_and_chunks_give_the_same_bytes(tmp_path: Path) -> None:
     a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
     record(McapRecorder, a, "default", 4, chunk_size=4096)
-    record(ProcessRecorder, b, "default", 4, chunk_size=4096, batch_ns=7_000_000)
-    assert digest(a) == digest(b)
+    rec = record(ProcessRecorder, b, "default", 4, chunk_size=4096, batch_ns=7_000_000)
+    assert through_a_writer(rec) and digest(a) == digest(b)
 
 
 def test_an_agent_without_a_world_and_an_open_file(tmp_path: Path) -> None:
@@ -136,8 +163,10 @@ def test_an_encoding_error_is_the_same_error_and_keeps_what_was_recorded(
     mem, calls = calls_of(20)
     a, b = tmp_path / "inline.mcap", tmp_path / "process.mcap"
     want = feed(McapRecorder(a), mem, calls, bad_at=len(calls) // 2)
-    got = feed(ProcessRecorder(b), mem, calls, bad_at=len(calls) // 2)
+    rec = ProcessRecorder(b)
+    got = feed(rec, mem, calls, bad_at=len(calls) // 2)
     assert got == want == "sensor 'nosuch' is not in the run's agent"
+    assert through_a_writer(rec)
     assert digest(a) == digest(b)  # the records before the bad one, and the summary
     assert 0 < load(b).votes.height < len(mem.votes)
 
@@ -148,11 +177,19 @@ def test_a_full_disk_is_the_same_one_line_error(tmp_path: Path) -> None:
     target = tmp_path / "run.mcap"
     target.symlink_to("/dev/full")
     messages = []
-    for cls in (McapRecorder, ProcessRecorder):
+    made: list[ProcessRecorder] = []
+
+    class Made(ProcessRecorder):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            made.append(self)
+
+    for cls in (McapRecorder, Made):
         with pytest.raises(WriteError) as err:
             record(cls, target, "default", 1)
         messages.append(str(err.value))
     assert messages[0] == messages[1] == f"{target}: cannot write: No space left on device"
+    assert not made[0].inline and made[0]._done  # the writer's error, and its done
 
 
 def test_a_disk_that_fills_up_keeps_the_complete_chunks(
@@ -170,6 +207,7 @@ def test_a_disk_that_fills_up_keeps_the_complete_chunks(
         resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
     with pytest.raises(WriteError, match=rf"^{path}: cannot write: File too large$"):
         simulate(sc, seed=1, sinks=[rec])
+    assert not rec.inline and rec._done
     log = load(path)  # the chunks completed before the error are read back
     assert log.recovered and log.votes.height > 50
     fixed = tmp_path / "fixed.mcap"
@@ -231,6 +269,9 @@ def test_ctrl_c_during_bbs_record_leaves_a_finished_log(tmp_path: Path, writer: 
         assert time.monotonic() < deadline
         time.sleep(0.02)
     children = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    for child in children:  # the writer, and it holds the log open: it is writing it
+        fds = Path(f"/proc/{child}/fd").iterdir()
+        assert out.resolve() in {f.resolve() for f in fds}, child
     os.killpg(proc.pid, signal.SIGINT)
     for child in children:  # the writer ignores it even when it reaches it
         os.kill(int(child), signal.SIGINT)
@@ -247,9 +288,11 @@ def test_bbs_record_writes_the_same_bytes_with_either_writer(tmp_path: Path) -> 
     hashes = []
     for writer in ("process", "inline"):
         out = tmp_path / f"{writer}.mcap"
-        res = CliRunner().invoke(main, ["record", "-o", str(out), "--seed", "3", "--writer",
-                                        writer, "--compression", "lz4"])  # fmt: skip
-        assert res.exit_code == 0, res.output
+        proc = subprocess.run([*BBS_TELLING, "record", "-o", str(out), "--seed", "3",
+                               "--writer", writer, "--compression", "lz4"], cwd=ROOT,
+                              capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        assert (WROTE_IT in proc.stderr) == (writer == "process"), proc.stderr
         hashes.append(digest(out))
     assert hashes[0] == hashes[1]
 
@@ -262,6 +305,7 @@ def test_memory_on_the_simulations_side_is_flat_in_the_runs_length(tmp_path: Pat
         synthetic.agent(1).run(seconds(secs), seed=1, sinks=[rec])
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
+        assert through_a_writer(rec)
     assert peaks[1] < peaks[0] * 1.5 + 200_000, peaks
 
 
@@ -274,16 +318,20 @@ def test_auto_uses_a_writer_only_when_a_core_is_free(monkeypatch: pytest.MonkeyP
     monkeypatch.setattr(process, "usable_cores", lambda: 1)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert not process.a_core_is_free()
+    monkeypatch.setattr(process, "usable_cores", lambda: 2)
+    monkeypatch.delattr(os, "getloadavg")  # no load average: the cores decide
+    assert process.a_core_is_free()
 
 
 def test_bbs_record_to_standard_output_through_the_writer(tmp_path: Path) -> None:
     out = tmp_path / "stdout.mcap"
     with open(out, "wb") as f:
         proc = subprocess.run(
-            [BBS, "record", "-o", "-", "--seed", "2", "--writer", "process"], stdout=f,
-            stderr=subprocess.PIPE, text=True, timeout=120, check=False,
+            [*BBS_TELLING, "record", "-o", "-", "--seed", "2", "--writer", "process"], stdout=f,
+            stderr=subprocess.PIPE, text=True, timeout=120, check=False, cwd=ROOT,
         )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
+    assert WROTE_IT in proc.stderr, proc.stderr
     inline = tmp_path / "inline.mcap"
     record(McapRecorder, inline, "default", 2)
     assert digest(out) == digest(inline)
