@@ -105,19 +105,68 @@ _ROOT = str(Path(__file__).resolve().parent.parent)
 
 
 def usable_cores() -> int:
-    """The cores this process may run on."""
+    """The cores this process may run on: its CPU affinity, and no more than its cgroup's
+    CPU quota allows (a container's ``--cpus``, a Kubernetes limit), rounded down."""
     try:
-        return len(os.sched_getaffinity(0))
+        cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):  # not Linux
-        return os.cpu_count() or 1
+        cores = os.cpu_count() or 1
+    quota = cgroup_cpu_quota()
+    if quota is not None:
+        cores = min(cores, max(1, int(quota)))
+    return cores
+
+
+def cgroup_cpu_quota(
+    root: Path = Path("/sys/fs/cgroup"), membership: Path = Path("/proc/self/cgroup")
+) -> float | None:
+    """The CPU quota of this process's cgroup and its ancestors, in cores (cgroup v2's
+    ``cpu.max``, v1's ``cpu.cfs_quota_us`` / ``cpu.cfs_period_us``); ``None`` if none is
+    set or none can be read."""
+    try:
+        lines = membership.read_text().splitlines()
+    except OSError:
+        return None
+    quotas: list[float] = []
+    for line in lines:
+        parts = line.split(":", 2)
+        if len(parts) != 3:
+            continue
+        _, controllers, rel = parts
+        if controllers == "":  # v2: one hierarchy
+            base = root
+        elif "cpu" in controllers.split(","):
+            base = root / controllers
+            if not base.is_dir():
+                base = root / "cpu"
+        else:
+            continue
+        here = base / rel.lstrip("/")
+        for d in (here, *here.parents):  # a limit on any ancestor applies too
+            if not d.is_relative_to(base):
+                break
+            with contextlib.suppress(OSError, ValueError, ZeroDivisionError):
+                if controllers == "":
+                    q, period = (d / "cpu.max").read_text().split()[:2]
+                    if q != "max":
+                        quotas.append(int(q) / int(period))
+                else:
+                    q = (d / "cpu.cfs_quota_us").read_text().strip()
+                    if int(q) > 0:
+                        period = (d / "cpu.cfs_period_us").read_text().strip()
+                        quotas.append(int(q) / int(period))
+    return min(quotas) if quotas else None
 
 
 def a_core_is_free() -> bool:
-    """Whether a writer process would have a core to itself: more than one usable core and,
-    by the last minute's load average, at least about one of them idle. Why the load: with
-    every core busy the writer's start-up (0.2 s of CPU) and its work compete with the
+    """Whether a writer process would have a core to itself: more than one usable core
+    (:func:`usable_cores`: the affinity and the cgroup's CPU quota) and, by the last
+    minute's load average, at least one of them idle (``load <= cores - 1``). Why the load:
+    with every core busy the writer's start-up (0.2 s of CPU) and its work compete with the
     simulation, and a default ``bbs record`` took 1.3 s of wall time against 1.0 s in one
-    process (load average 2.5 on 2 cores)."""
+    process (load average 2.5 on 2 cores). Limits: the load average is the whole machine's
+    (a container's own load is not told apart: a busy host means in-process), and a quota
+    of 1.5 cores counts as one."""
     if not hasattr(socket, "send_fds"):  # no descriptors to hand over (Windows): no writer
         return False
     cores = usable_cores()
@@ -127,7 +176,7 @@ def a_core_is_free() -> bool:
         load = os.getloadavg()[0]
     except (AttributeError, OSError):  # no load average here: the cores decide
         return True
-    return load <= cores - 0.5
+    return load <= cores - 1
 
 
 class ProcessRecorder(BaseSink):

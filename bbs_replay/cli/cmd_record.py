@@ -41,8 +41,9 @@ from .params import Duration
     show_default=True,
     help="Where a simulated run's log is encoded and written: a writer process (off the "
     "simulation's core), in the simulation's process, or auto: a process when a core is "
-    "free (more than one usable, and the last minute's load average leaving about one "
-    "idle). The log's bytes are the same.",
+    "free (more than one usable, counting the CPU affinity and a cgroup's CPU quota, and "
+    "the last minute's load average leaving at least one idle). The log's bytes are the "
+    "same.",
 )  # fmt: skip
 @click.option(
     "--realtime", is_flag=True,
