@@ -21,6 +21,12 @@ a writer saves. The writer is started when the recorder is made, or before (:fun
 simulation), then waits for the run; the file is opened here at ``start`` (an error then is
 raised at once, as before) and its descriptor handed to the writer, which writes the header
 and the run's metadata (an error there, such as a world codec's, comes back as below).
+``start`` waits at most 5 s for the writer to say it is ready; a writer that died starting
+(a broken import, a frozen app's ``sys.executable``) or is stuck is ended and the run is
+recorded in this process, :attr:`~ProcessRecorder.fallback` saying why in one line (the
+writer's standard error goes to a temporary file, not the terminal; ``bbs record`` prints that
+line as a warning). ``close()``, ``with ProcessRecorder(...)`` and dropping the recorder end
+a writer that was never given a file.
 
 Why batches of 4 simulated seconds (``batch_ns``): each write to the socket wakes the
 writer, and a wake-up across cores costs the simulation's side tens of µs on this kind of
@@ -33,7 +39,9 @@ socket) and the writer's work runs on another core, so a recorded run's wall tim
 a core is free. The total CPU is *higher* than in-process (the writer's start-up, the batches
 serialized and read once more): where every core is already busy (a sweep's workers) record
 in-process. ``bbs record`` uses this recorder for a simulated run when a core is free
-(:func:`a_core_is_free`), ``McapRecorder`` otherwise (``--writer`` chooses).
+(:func:`a_core_is_free`: the affinity and a cgroup's CPU quota, and the load average),
+``McapRecorder`` otherwise (``--writer`` chooses); never where ``socket.send_fds`` is missing
+(Windows).
 
 Semantics kept from the in-process recorder:
 
@@ -44,10 +52,16 @@ Semantics kept from the in-process recorder:
   the in-process recorder raised at the call. The writer records nothing after the offending
   record and finishes the file as the in-process recorder does (after a write error: keeps
   the chunks already written, for ``bbs recover``).
+- **A dead writer.** A writer that ends without finishing the file (killed, crashed) is a
+  :class:`~bbs_replay.errors.WriteError` ("the writer process was killed by SIGKILL before
+  finishing the file"), from the next batch's call or from ``finish``: never a success.
 - **Signals.** The writer ignores SIGINT, SIGTERM and SIGHUP (a Ctrl-C reaches the whole
   process group): the simulation's side stops the run and ``finish`` tells the writer to
-  finish the file. If this process dies (killed, crashed), the writer reads the end of the
-  socket, finishes the file with what it has (``interrupted`` in its summary) and exits.
+  finish the file. A second signal while ``finish`` waits stops the wait: the writer finishes
+  the file on its own (:attr:`~ProcessRecorder.finishing`; :attr:`~ProcessRecorder.counts`
+  are then what was sent to it) and this process waits for it at exit (at most 10 s; a further
+  Ctrl-C ends the wait). If this process dies (killed, crashed), the writer reads the end of
+  the socket, finishes the file with what it has (``interrupted`` in its summary) and exits.
 - **Memory flat.** One batch is buffered here; the socket gives back-pressure when the writer
   falls behind; the writer's memory is the recorder's.
 
@@ -71,9 +85,11 @@ import socket
 import struct
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Mapping
 from pathlib import Path
+from types import TracebackType
 from typing import IO, Any
 
 from bbs_replay.errors import BBSError, ConfigError, LogError, WriteError
@@ -236,6 +252,9 @@ class ProcessRecorder(BaseSink):
         #: second Ctrl-C): the writer finishes it on its own; :attr:`counts` are then what
         #: was sent to it
         self.finishing = False
+        #: why a writer process was wanted but the run was recorded in this process (a
+        #: writer that could not be started, died starting, or did not start in time)
+        self.fallback: str | None = None
         self._options = b""
         try:
             self._options = pickle.dumps(recorder_options, protocol=pickle.HIGHEST_PROTOCOL)
@@ -257,6 +276,7 @@ class ProcessRecorder(BaseSink):
             return
         writer = _start_writer()
         if writer is None:
+            self.fallback = "a writer process could not be started"
             self._inline()
             return
         self._proc, self._sock = writer
@@ -269,13 +289,32 @@ class ProcessRecorder(BaseSink):
         self._sock = None
         self._fd = -1
         if self._proc is not None:
-            if kill:
-                with contextlib.suppress(OSError):
+            if kill:  # it has no file: ended and collected now
+                with contextlib.suppress(OSError, subprocess.TimeoutExpired):
                     self._proc.kill()
+                    self._proc.wait(timeout=5)
             elif self.finishing:
                 _FINISHING.append(self._proc)
+            err = self._proc.stderr
+            if err is not None:
+                with contextlib.suppress(OSError):
+                    err.close()
             _reap(self._proc)
             self._proc = None
+
+    def _writer_said(self) -> str:
+        """The last line the writer wrote to its standard error ('' if none)."""
+        err = self._proc.stderr if self._proc is not None else None
+        if err is None:
+            return ""
+        try:
+            err.seek(0, os.SEEK_END)
+            err.seek(max(0, err.tell() - 4096))
+            lines = err.read().decode("utf-8", "replace").splitlines()
+        except (OSError, ValueError):
+            return ""
+        last = next((ln.strip() for ln in reversed(lines) if ln.strip()), "")
+        return last[:200]
 
     def _wait_ready(self, timeout: float) -> bool:
         """Wait at most ``timeout`` seconds for the writer's ``ready``; ``False`` if it did
@@ -300,15 +339,45 @@ class ProcessRecorder(BaseSink):
                 how = f"was killed by {_signal_name(-code)}"
             elif code is not None:
                 how = f"exited (status {code})"
+        said = self._writer_said()
         return WriteError(self._name(), OSError(
-            f"the writer process {how} before finishing the file"))  # fmt: skip
+            f"the writer process {how} before finishing the file"
+            + (f" ({said})" if said else "")))  # fmt: skip
 
     def _inline(self) -> None:
         """Record in this process (no writer): the recorder's own methods."""
         self.inline = True
         rec = self.recorder
+        self.counts = rec.counts
         for name in ("reading", "vote", "output", "event", "world"):
             setattr(self, name, getattr(rec, name))
+
+    def close(self) -> None:
+        """Finish what was started (as interrupted, nothing lost) and let the writer go; a
+        writer never started on a file is ended. Also ``with ProcessRecorder(...) as rec``
+        (finished as interrupted on an exception, as :class:`McapRecorder` does)."""
+        if self.start_ns is not None and not self.finished:
+            self.finish(RunSummary(end_ns=self.last_t_ns, interrupted=True))
+        self._close(kill=self.start_ns is None)
+
+    def __enter__(self) -> ProcessRecorder:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self.start_ns is not None and not self.finished:
+            self.finish(RunSummary(end_ns=self.last_t_ns, interrupted=exc_type is not None))
+        self._close(kill=self.start_ns is None)
+
+    def __del__(self) -> None:
+        # dropped without close: a writer with no file is ended; one with a started file
+        # reads the end of the socket and finishes it with what it received
+        with contextlib.suppress(Exception):
+            self._close(kill=self.start_ns is None)
 
     def ready(self, timeout: float | None = None) -> bool:
         """Wait until the writer has started (imported what it needs); ``True`` if it has.
@@ -332,6 +401,12 @@ class ProcessRecorder(BaseSink):
             return
         assert self._sock is not None
         if not self._wait_ready(_READY_TIMEOUT_S):  # died starting, or stuck: record here
+            why = f"did not start in {_READY_TIMEOUT_S:g} s"
+            if self._eof and self._proc is not None:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    why = f"exited (status {self._proc.wait(timeout=5)}) starting"
+            said = self._writer_said()
+            self.fallback = f"the writer process {why}" + (f" ({said})" if said else "")
             self._close(kill=True)
             self._inline()
             self.recorder.start(run)
@@ -354,7 +429,8 @@ class ProcessRecorder(BaseSink):
             try:
                 socket.send_fds(self._sock, [b"S"], [fd])
             except OSError:  # the writer is gone before it began: record here instead
-                self._close()
+                self.fallback = "the writer process ended before the run began"
+                self._close(kill=True)
                 self._inline()
                 if opened is not None:
                     opened.close()
@@ -573,10 +649,18 @@ def _start_writer() -> tuple[subprocess.Popen[bytes], socket.socket] | None:
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _SOCKET_BUFFER)
         # a process group of its own: a Ctrl-C at the terminal is for this process, which
         # stops the run and then tells the writer to finish (it also ignores the signals)
+        # its standard error to a file of its own, not the user's terminal: read back only to
+        # say in one line why a writer failed (a traceback, a frozen app's usage error)
+        try:
+            err: Any = tempfile.TemporaryFile()  # noqa: SIM115 - closed with the writer
+        except OSError:
+            err = subprocess.DEVNULL
         proc = subprocess.Popen(
             [sys.executable, "-c", _BOOT, _ROOT, str(theirs.fileno())],
-            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, process_group=0,
+            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, stderr=err,
+            process_group=0,
         )  # fmt: skip
+        proc.stderr = err if err is not subprocess.DEVNULL else None
     except Exception:  # OSError, or Windows' assertion on pass_fds: no writer
         ours.close()
         return None
@@ -647,6 +731,21 @@ def _reap_all() -> None:
         pass
     _FINISHING.clear()
     _UNREAPED.clear()
+
+
+def _forget_writers() -> None:
+    """In a forked child: the parent's writers are not this process's (its copy of a spare's
+    socket is closed; the parent's still holds it)."""
+    for _proc, sock in _SPARE:
+        with contextlib.suppress(OSError):
+            sock.close()
+    _SPARE.clear()
+    _UNREAPED.clear()
+    _FINISHING.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_writers)
 
 
 def _signal_name(signum: int) -> str:

@@ -541,3 +541,72 @@ def test_a_cgroup_cpu_quota_limits_the_usable_cores(
     assert process.usable_cores() == 2 and process.a_core_is_free()
     monkeypatch.setattr(os, "getloadavg", lambda: (1.4, 0.0, 0.0))  # less than a core idle
     assert not process.a_core_is_free()
+
+
+def test_a_writer_that_fails_starting_is_one_warning_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capfd: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(process, "_SPARE", [])
+    # as a frozen app's sys.executable does with -c: a usage error, status 2
+    boot = (
+        "import sys\n"
+        "print('Usage: bbs', file=sys.stderr)\n"
+        "print(\"Error: No such option '-c'.\", file=sys.stderr)\n"
+        "sys.exit(2)\n"
+    )
+    monkeypatch.setattr(process, "_BOOT", boot)
+    out = tmp_path / "run.mcap"
+    res = CliRunner().invoke(main, ["record", "-o", str(out), "--writer", "process",
+                                    "--duration", "10"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    warnings = [ln for ln in res.output.splitlines() if ln.startswith("warning:")]
+    assert warnings == [
+        f"warning: {out}: the writer process exited (status 2) starting "
+        "(Error: No such option '-c'.); recorded in this process"
+    ], res.output
+    assert "No such option" not in capfd.readouterr().err  # not the writer's own output
+    assert not load(out).recovered
+
+
+def test_a_recorder_closed_or_dropped_ends_its_writer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import gc
+
+    monkeypatch.setattr(process, "_SPARE", [])
+    pids = []
+    for i in range(5):
+        dropped = ProcessRecorder(tmp_path / f"{i}.mcap")
+        assert dropped._proc is not None
+        pids.append(dropped._proc.pid)
+        del dropped
+    gc.collect()
+    closed = ProcessRecorder(tmp_path / "closed.mcap")
+    assert closed._proc is not None
+    pids.append(closed._proc.pid)
+    closed.close()
+    assert [pid for pid in pids if Path(f"/proc/{pid}").exists()] == []
+    path = tmp_path / "with.mcap"
+    mem, calls = calls_of(20)
+    assert mem.run is not None
+    with pytest.raises(RuntimeError), ProcessRecorder(path) as rec:  # noqa: PT012
+        rec.start(mem.run)
+        for kind, x in calls[: len(calls) // 2]:
+            getattr(rec, kind)(x)
+        raise RuntimeError
+    assert rec.finished and through_a_writer(rec)
+    assert not load(path).recovered and summarize_run(path)["interrupted"] is True
+
+
+def test_a_forked_child_does_not_take_the_spare_writer(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(process, "_SPARE", [])
+    process.prestart()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        os.write(w, str(len(process._SPARE)).encode())
+        os._exit(0)
+    os.waitpid(pid, 0)
+    os.close(w)
+    assert os.read(r, 10) == b"0" and len(process._SPARE) == 1
+    os.close(r)

@@ -14,7 +14,7 @@ from ..sinks import RunSummary
 from ..stop import StopFlag
 from ..timeutil import NS_PER_S
 from . import main
-from .output import STDOUT, log_output_options, log_target
+from .output import STDOUT, log_output_options, log_target, warn
 from .params import Duration
 
 
@@ -136,6 +136,8 @@ def record_cmd(
         if flag.is_set():
             exit_interrupted(rec, output, stop_status(flag))
         bar.update(duration_ns - done["t"])
+    if getattr(rec, "fallback", None):  # one line (the writer's own output is not shown)
+        warn(f"{output}: {rec.fallback}; recorded in this process")
     m = summary.mission
     mission = (
         f"; {m.get('buoys_passed')}/{m.get('buoys_total')} buoys, "
