@@ -47,11 +47,13 @@ Semantics kept from the in-process recorder:
 
 - **Errors.** A write error (a full disk) or an encoding error in the writer (a reading that
   does not fit its declared fields: :class:`~bbs_replay.errors.ConfigError`) is sent back and
-  raised here, the same exception with the same one-line message, from the next batch's call
-  or from ``finish``: at most ``batch_ns`` of simulated time after the offending call, where
-  the in-process recorder raised at the call. The writer records nothing after the offending
-  record and finishes the file as the in-process recorder does (after a write error: keeps
-  the chunks already written, for ``bbs recover``).
+  raised here, the same exception with the same one-line message, from a later batch's call
+  or from ``finish``: the writer acknowledges each batch and this side waits when more than
+  ``_IN_FLIGHT`` (4) are unacknowledged, so within ``_IN_FLIGHT + 2`` batches (24 simulated
+  seconds by default) of the offending call, where the in-process recorder raised at it.
+  The writer records nothing after the offending record and finishes the file as the
+  in-process recorder does (after a write error: keeps the chunks already written, for
+  ``bbs recover``).
 - **A dead writer.** A writer that ends without finishing the file (killed, crashed) is a
   :class:`~bbs_replay.errors.WriteError` ("the writer process was killed by SIGKILL before
   finishing the file"), from the next batch's call or from ``finish``: never a success.
@@ -62,8 +64,9 @@ Semantics kept from the in-process recorder:
   are then what was sent to it) and this process waits for it at exit (at most 10 s; a further
   Ctrl-C ends the wait). If this process dies (killed, crashed), the writer reads the end of
   the socket, finishes the file with what it has (``interrupted`` in its summary) and exits.
-- **Memory flat.** One batch is buffered here; the socket gives back-pressure when the writer
-  falls behind; the writer's memory is the recorder's.
+- **Memory flat.** One batch is buffered here, at most ``_IN_FLIGHT`` more are in the
+  socket (the acknowledgements give back-pressure when the writer falls behind); the
+  writer's memory is the recorder's.
 
 Not for real-time runs (use :class:`~recorders.threaded.ThreadedRecorder`): batches are cut
 by log time, and the data a sensor returns must not be changed after the call for up to a
@@ -105,6 +108,9 @@ _FRAME = struct.Struct("<BI")
 _U32 = struct.Struct("<I")
 _BATCH_MARSHAL, _BATCH_PICKLE, _FLUSH, _FINISH, _START = range(5)
 _SOCKET_BUFFER = 1 << 20  # about 100 batches
+#: batches sent but not yet acknowledged by the writer before a batch's call waits: bounds
+#: how far this side runs ahead (an error surfaces within this many batches + 2)
+_IN_FLIGHT = 4
 #: how long ``start`` waits for the writer's ``ready`` before recording in this process
 _READY_TIMEOUT_S = 5.0
 #: the writer's first lines: signals ignored before anything else, then this package
@@ -238,6 +244,8 @@ class ProcessRecorder(BaseSink):
         self._raised = False
         self._ready = False
         self._done = False  # the writer's ``done`` arrived: the file is finished
+        self._sent = 0  # batches sent, and acknowledged by the writer (recorded, or skipped)
+        self._acked = 0
         self._eof = False  # the writer's end of the socket is closed
         self.inline = False
         self.counts = dict(self.recorder.counts)
@@ -519,6 +527,7 @@ class ProcessRecorder(BaseSink):
                 payload = pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
                 kind = _BATCH_PICKLE
             self._send(kind, payload)
+            self._sent += 1
             counts = self.counts  # counted once sent whole (a cut frame is dropped there)
             counts["readings"] += nr
             counts["outputs"] += no
@@ -527,6 +536,14 @@ class ProcessRecorder(BaseSink):
             counts["events"] += ne
             self.last_t_ns = max(self.last_t_ns, t)
         if check:
+            # at most ``_IN_FLIGHT`` batches ahead of the writer: an error it reports is
+            # raised within a few batches of the call, not a socket buffer later
+            while (
+                self._sent - self._acked > _IN_FLIGHT and self._error is None
+                and not self._eof and self._fd >= 0
+            ):  # fmt: skip
+                select.select([self._fd], [], [])
+                self._collect(block=False)
             self._check()
 
     def _send(self, kind: int, payload: bytes) -> None:
@@ -579,7 +596,9 @@ class ProcessRecorder(BaseSink):
                     break
                 what, value = pickle.loads(self._inbox[4 : 4 + n])
                 del self._inbox[: 4 + n]
-                if what == "ready":
+                if what == "ack":
+                    self._acked += 1
+                elif what == "ready":
                     self._ready = True
                     self.writer_startup_cpu_s = value
                 elif what == "error":
@@ -786,6 +805,13 @@ def serve(fd: int) -> None:
         with contextlib.suppress(OSError):
             sock.sendall(_U32.pack(len(data)) + data)
 
+    ack_msg = pickle.dumps(("ack", None))
+    ack_msg = _U32.pack(len(ack_msg)) + ack_msg
+
+    def ack() -> None:
+        with contextlib.suppress(OSError):
+            sock.sendall(ack_msg)
+
     t = os.times()
     tell("ready", t.user + t.system)
     try:
@@ -801,14 +827,21 @@ def serve(fd: int) -> None:
     read, unpack, loads = r.read, _FRAME.unpack, marshal.loads
     vote_t, reading_t, output_t, event_t, mode_t = Vote, Reading, EffectorOutput, Event, Mode
     while True:
-        head = read(_FRAME.size)
-        if len(head) < _FRAME.size:
-            break  # the simulation's process is gone
-        kind, n = unpack(head)
-        payload = read(n)
+        # the end of the socket, or ECONNRESET: the simulation's process died with messages
+        # of ours unread (Linux resets the connection then, after what it had sent is read)
+        try:
+            head = read(_FRAME.size)
+            if len(head) < _FRAME.size:
+                break  # the simulation's process is gone
+            kind, n = unpack(head)
+            payload = read(n)
+        except OSError:
+            break
         if len(payload) < n or kind > _START:
             break  # cut short, or not a frame of this module: the end
         if failed and kind != _FINISH:
+            if kind <= _BATCH_PICKLE:
+                ack()
             continue  # nothing is recorded after the record that failed
         try:
             if kind == _BATCH_MARSHAL:
@@ -852,6 +885,8 @@ def serve(fd: int) -> None:
         except Exception as err:
             failed = True
             tell("error", _describe(err))
+        if kind <= _BATCH_PICKLE:
+            ack()  # after its error, if any: the other side sees the error first
     if rec is None:
         return
     if summary is None:  # the other end closed without finishing: keep what was recorded

@@ -365,7 +365,7 @@ def test_a_writer_killed_while_finishing_is_an_error(
 
     monkeypatch.setattr(process, "_SPARE", [])
     path = tmp_path / "run.mcap"
-    rec, mem, calls = started(path)
+    rec, mem, calls = started(path, 12)  # 3 batches: fewer than may wait unacknowledged
     assert rec._proc is not None
     pid = rec._proc.pid
     os.kill(pid, signal.SIGSTOP)  # the batches queue in the socket; finish waits
@@ -610,3 +610,25 @@ def test_a_forked_child_does_not_take_the_spare_writer(monkeypatch: pytest.Monke
     os.close(w)
     assert os.read(r, 10) == b"0" and len(process._SPARE) == 1
     os.close(r)
+
+
+def test_an_error_is_raised_within_a_few_batches_of_the_call(tmp_path: Path) -> None:
+    mem, calls = calls_of(600)  # a socket buffer holds far more than the bound
+    rec = ProcessRecorder(tmp_path / "run.mcap")
+    assert rec.ready(30) and mem.run is not None and mem.summary is not None
+    rec.start(mem.run)
+    bad = len(calls) // 10
+    t_of = [x.t_ns if kind != "vote" else x.arrival_ns for kind, x in calls]
+    at = None
+    with pytest.raises(ConfigError, match="nosuch"):  # noqa: PT012
+        try:
+            for i, (kind, x) in enumerate(calls):
+                at = i
+                if i == bad:
+                    rec.reading(Reading("nosuch", t_of[i], {}))
+                getattr(rec, kind)(x)
+        finally:
+            rec.finish(mem.summary)
+    assert at is not None and at < len(calls) - 1  # not only at finish
+    lag = (t_of[at] - t_of[bad]) / 1e9
+    assert lag <= 6 * rec.batch_ns / 1e9, lag  # _IN_FLIGHT (4) + 2 batches
