@@ -407,7 +407,8 @@ def test_bbs_record_fails_when_the_writer_ends_without_finishing(
     res = CliRunner().invoke(main, ["record", "-o", str(out), "--writer", "process",
                                     "--duration", "30"])  # fmt: skip
     assert res.exit_code == 1, res.output
-    assert "exited (status 3) before finishing the file" in res.output
+    assert "exited (status 3) before finishing the file; nothing was written" in res.output
+    assert "bbs recover" not in res.output  # an empty file: nothing to recover
     assert "recorded" not in res.output and "Traceback" not in res.output
 
 

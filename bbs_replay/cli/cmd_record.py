@@ -127,6 +127,8 @@ def record_cmd(
             else:
                 summary = run_recorded(setup, rec, duration_ns, progress, stop=flag)
         except WriteError as err:
+            if output != STDOUT and not _has_data(output):  # nothing to recover
+                raise WriteError(output, OSError(f"{err.cause}; nothing was written")) from err
             raise WriteError(output, OSError(
                 f"{err.cause}; the log holds the chunks completed before the error "
                 f"(bbs recover {output} -o FIXED.mcap makes a whole file of them)"
@@ -152,6 +154,13 @@ def record_cmd(
         f"{mission}{realtime_line(summary) if realtime else ''}",
         err=output == STDOUT,  # the log itself is on stdout
     )
+
+
+def _has_data(path: Path) -> bool:
+    try:
+        return path.stat().st_size > 0
+    except OSError:
+        return False
 
 
 def run_recorded(
