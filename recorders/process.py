@@ -383,7 +383,10 @@ class ProcessRecorder(BaseSink):
 
     def __del__(self) -> None:
         # dropped without close: a writer with no file is ended; one with a started file
-        # reads the end of the socket and finishes it with what it received
+        # reads the end of the socket and finishes it with what it received. Closed
+        # already (bbs record closes it): nothing to do, so nothing a late Ctrl-C can cut
+        if getattr(self, "_sock", None) is None and getattr(self, "_proc", None) is None:
+            return
         with contextlib.suppress(Exception):
             self._close(kill=self.start_ns is None)
 
@@ -526,15 +529,23 @@ class ProcessRecorder(BaseSink):
             except ValueError:  # not plain values (numpy scalars, a user's mapping...)
                 payload = pickle.dumps(items, protocol=pickle.HIGHEST_PROTOCOL)
                 kind = _BATCH_PICKLE
-            self._send(kind, payload)
-            self._sent += 1
-            counts = self.counts  # counted once sent whole (a cut frame is dropped there)
-            counts["readings"] += nr
-            counts["outputs"] += no
-            counts["votes"] += nv
-            counts["world"] += nw
-            counts["events"] += ne
-            self.last_t_ns = max(self.last_t_ns, t)
+            whole = False
+            try:
+                self._send(kind, payload)
+                whole = True
+            finally:
+                # counted once sent whole (a cut frame is dropped there), also when a
+                # signal's exception (a second Ctrl-C) lands after the frame's last byte
+                # went out and before this line: the writer has the batch then
+                if whole or self._off >= len(self._pending):
+                    self._sent += 1
+                    counts = self.counts
+                    counts["readings"] += nr
+                    counts["outputs"] += no
+                    counts["votes"] += nv
+                    counts["world"] += nw
+                    counts["events"] += ne
+                    self.last_t_ns = max(self.last_t_ns, t)
         if check:
             # at most ``_IN_FLIGHT`` batches ahead of the writer: an error it reports is
             # raised within a few batches of the call, not a socket buffer later

@@ -633,3 +633,43 @@ def test_an_error_is_raised_within_a_few_batches_of_the_call(tmp_path: Path) -> 
     assert at is not None and at < len(calls) - 1  # not only at finish
     lag = (t_of[at] - t_of[bad]) / 1e9
     assert lag <= 6 * rec.batch_ns / 1e9, lag  # _IN_FLIGHT (4) + 2 batches
+
+
+def test_a_batch_sent_whole_is_counted_when_a_signal_lands_just_after(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A second Ctrl-C that lands after a batch's last byte went out, before it was counted:
+    the writer has that batch, so the counts ``bbs record`` prints when it stops waiting for
+    the writer (no ``done`` from it) include it."""
+    sc = load_scenario("default")
+    sink = MemorySink()
+    simulate(sc, seed=0, sinks=[sink], duration_ns=seconds(30))
+    assert sink.run is not None
+    rec = ProcessRecorder(tmp_path / "a.mcap", geometry=build(sc).world.geometry())
+    rec.start(sink.run)
+    write = ProcessRecorder._write
+    frames = {"n": 0}
+
+    def write_then_interrupt(self: ProcessRecorder, data: bytes) -> None:
+        write(self, data)
+        frames["n"] += 1
+        if frames["n"] == 2:  # a batch's frame, out whole
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(ProcessRecorder, "_write", write_then_interrupt)
+    sent = 0
+
+    def feed() -> None:
+        nonlocal sent
+        for o in sink.outputs:  # outputs cut the batches
+            rec.output(o)
+            sent += 1
+
+    with pytest.raises(KeyboardInterrupt):
+        feed()
+    monkeypatch.setattr(ProcessRecorder, "_write", write)
+    # the batch went out with the output whose call was cut (the one that shipped it)
+    assert rec.counts["outputs"] == sent + 1
+    rec.close()
+    assert through_a_writer(rec)
+    assert load(tmp_path / "a.mcap").outputs.height == sent + 1

@@ -138,6 +138,8 @@ def record_cmd(
         if flag.is_set():
             exit_interrupted(rec, output, stop_status(flag))
         bar.update(duration_ns - done["t"])
+    if isinstance(rec, process.ProcessRecorder):
+        rec.close()  # finished: the writer let go now, not by a finalizer at exit
     if getattr(rec, "fallback", None):  # one line (the writer's own output is not shown)
         warn(f"{output}: {rec.fallback}; recorded in this process")
     m = summary.mission
