@@ -270,9 +270,11 @@ class ProcessRecorder(BaseSink):
         except Exception:  # e.g. a world codec object of the caller's: in this process
             self._inline()
             return
-        if not hasattr(socket, "send_fds") or (
-            not isinstance(path, str | Path) and not _has_fileno(path)
-        ):  # no descriptors to hand over (Windows), or a target that has none
+        if not hasattr(socket, "send_fds"):  # no descriptors to hand over (Windows)
+            self.fallback = "this system cannot hand a file to another process (no send_fds)"
+            self._inline()
+            return
+        if not isinstance(path, str | Path) and not _has_fileno(path):  # a target with none
             self._inline()
             return
         self._spawn()

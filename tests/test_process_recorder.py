@@ -491,6 +491,9 @@ def test_without_send_fds_no_writer_is_started(
     res = CliRunner().invoke(main, ["record", "-o", str(tmp_path / "a.mcap"), "--duration",
                                     "5", "--writer", "process"])  # fmt: skip
     assert res.exit_code == 0, res.output
+    # asked for a writer process: one line says why there is none
+    assert "cannot hand a file to another process (no send_fds); recorded in this process" in (
+        res.output)  # fmt: skip
 
 
 def test_a_writer_that_cannot_be_spawned_records_here(
