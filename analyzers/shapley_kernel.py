@@ -17,7 +17,10 @@ import math
 import numpy as np
 from numba import njit
 
+from bbs_replay.jitcache import ensure_cache_dir
 from bbs_replay.policies.kernels import clamp  # the replayer's own, so the same bits
+
+ensure_cache_dir(__file__)  # before the kernels: see bbs_replay/jitcache.py
 
 
 @njit(cache=True, nogil=True)

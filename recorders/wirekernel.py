@@ -31,6 +31,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from bbs_replay.jitcache import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the kernels: see bbs_replay/jitcache.py
+
 # kinds (the reader maps wire.field_kinds' names to these numbers: see reader._KIND_CODES)
 F64, F32, VARINT, UVARINT, VARINT32, ZIGZAG, U64, I64, U32, I32, BOOL, BYTES = range(12)
 UVARINT32, ZIGZAG32 = 12, 13  # uint32, sint32: protobuf keeps a varint's low 32 bits

@@ -24,6 +24,10 @@ import math
 import numpy as np
 from numba import njit
 
+from bbs_replay.jitcache import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the kernels: see bbs_replay/jitcache.py
+
 FUSED, OVERRIDE, FALLBACK, IDLE = 1, 2, 3, 4
 EXACT = 2.0**52  # beyond this an int's float is no longer exact: defer to Python
 

@@ -33,6 +33,10 @@ import math
 import numpy as np
 from numba import njit
 
+from bbs_replay.jitcache import ensure_cache_dir
+
+ensure_cache_dir(__file__)  # before the kernels: see bbs_replay/jitcache.py
+
 # -- the state layout: one float64 array for the boat and the world's scalars, one int64
 # array for counters and flags (see world.py, which owns them)
 X, Y, HEADING, SPEED, YAW, CMD_SPEED, CMD_TURN = range(7)
