@@ -377,6 +377,9 @@ class McapRecorder(BaseSink):
         self._info: RunInfo | None = None
         self.counts = {"readings": 0, "votes": 0, "outputs": 0, "events": 0, "world": 0}
         self.finished = False
+        #: the file is whole (its summary and footer written); ``finished`` and not
+        #: ``complete``: finishing was cut short (a second Ctrl-C, a write error)
+        self.complete = False
         self.last_t_ns = 0
         self.start_ns: int | None = None
         self.summary: RunSummary | None = None
@@ -609,6 +612,7 @@ class McapRecorder(BaseSink):
                 },
             )
             self._w.finish()
+            self.complete = True
         except WriteError:
             self._close_after_failure()
             raise

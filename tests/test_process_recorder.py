@@ -676,3 +676,28 @@ def test_a_batch_sent_whole_is_counted_when_a_signal_lands_just_after(
     rec.close()
     assert through_a_writer(rec)
     assert load(tmp_path / "a.mcap").outputs.height == sent + 1
+
+
+def test_a_second_ctrl_c_that_cuts_the_inline_finish_says_so(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """In-process recording: a Ctrl-C landing while the file's summary is written leaves a
+    file without its footer; the message says so and how to make it whole (it said 'is
+    finished'), and ``bbs recover`` does."""
+    from recorders import mcapio
+
+    def cut(self: Any) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(mcapio.ChunkedWriter, "finish", cut)
+    out = tmp_path / "run.mcap"
+    res = CliRunner().invoke(main, ["record", "-o", str(out), "--duration", "5",
+                                    "--writer", "inline"])  # fmt: skip
+    assert res.exit_code == 130, res.output
+    assert "was cut while being finished" in res.output and f"bbs recover {out}" in res.output
+    assert "is finished" not in res.output
+    monkeypatch.undo()
+    fixed = tmp_path / "fixed.mcap"
+    rec = CliRunner().invoke(main, ["recover", str(out), "-o", str(fixed)])
+    assert rec.exit_code == 0, rec.output
+    assert load(fixed).votes.height > 0

@@ -34,8 +34,14 @@ def exit_interrupted(rec: Any, output: Path, status: int) -> NoReturn:
     click.echo("", err=True)
     # a second signal while a writer process finished the file: it finishes it on its own
     # (bbs record waits for it as it exits), with what was sent to it
-    how = "is being finished by the writer process" if getattr(rec, "finishing", False) else (
-        "is finished")  # fmt: skip
+    if getattr(rec, "finishing", False):
+        how = "is being finished by the writer process"
+    elif getattr(rec, "complete", True) is False and getattr(rec, "finished", False):
+        # a second signal cut the file's finish short: its complete chunks are kept
+        how = (f"was cut while being finished (bbs recover {output} -o FIXED.mcap makes a "
+               "whole file of its complete chunks)")  # fmt: skip
+    else:
+        how = "is finished"
     click.echo(
         f"interrupted at t={t:.2f} s ({why}); the log holds {c['votes']} votes, "
         f"{c['outputs']} outputs, {c['readings']} readings and {c['events']} events "
