@@ -366,8 +366,11 @@ class ProcessRecorder(BaseSink):
         """Finish what was started (as interrupted, nothing lost) and let the writer go; a
         writer never started on a file is ended. Also ``with ProcessRecorder(...) as rec``
         (finished as interrupted on an exception, as :class:`McapRecorder` does)."""
+        self._end(interrupted=True)
+
+    def _end(self, interrupted: bool) -> None:
         if self.start_ns is not None and not self.finished:
-            self.finish(RunSummary(end_ns=self.last_t_ns, interrupted=True))
+            self.finish(RunSummary(end_ns=self.last_t_ns, interrupted=interrupted))
         self._close(kill=self.start_ns is None)
 
     def __enter__(self) -> ProcessRecorder:
@@ -379,9 +382,7 @@ class ProcessRecorder(BaseSink):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        if self.start_ns is not None and not self.finished:
-            self.finish(RunSummary(end_ns=self.last_t_ns, interrupted=exc_type is not None))
-        self._close(kill=self.start_ns is None)
+        self._end(interrupted=exc_type is not None)
 
     def __del__(self) -> None:
         # dropped without close: a writer with no file is ended; one with a started file
