@@ -334,6 +334,19 @@ def test_numbas_exp_is_libms_bit_for_bit() -> None:
     assert exps(a).tobytes() == ref.tobytes()
 
 
+def one_effectors_votes(rows: list[tuple[int, str, float, float, int, int]]) -> pl.DataFrame:
+    """The votes frame of rows ``(time, behavior, value, priority, lifetime, seq)`` on
+    effector ``e``, each vote cast and arrived at its time."""
+    from bbs_replay.runlog import votes_frame
+
+    return votes_frame({
+        "behavior": [r[1] for r in rows], "effector": ["e"] * len(rows),
+        "value": [r[2] for r in rows], "priority": [r[3] for r in rows],
+        "lifetime_ns": [r[4] for r in rows], "cast_ns": [r[0] for r in rows],
+        "arrival_ns": [r[0] for r in rows], "seq": [r[5] for r in rows],
+    })  # fmt: skip
+
+
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(
@@ -358,16 +371,11 @@ def test_damns_pruned_search_picks_the_per_tick_candidate(
     made for ties (mirror values, equal priorities, signed zeros) and several grids it picks
     the per-tick policy's candidate, bit for bit."""
     from bbs_replay import get_policy
-    from bbs_replay.runlog import EffectorSpec, votes_frame
+    from bbs_replay.runlog import EffectorSpec
 
     rows = sorted(((k * 10**6, b, x, p, life * 10**6, k) for k, (b, x, p, life)
                    in enumerate(votes)), key=lambda r: r[0])  # fmt: skip
-    frame = votes_frame({
-        "behavior": [r[1] for r in rows], "effector": ["e"] * len(rows),
-        "value": [r[2] for r in rows], "priority": [r[3] for r in rows],
-        "lifetime_ns": [r[4] for r in rows], "cast_ns": [r[0] for r in rows],
-        "arrival_ns": [r[0] for r in rows], "seq": [r[5] for r in rows],
-    })  # fmt: skip
+    frame = one_effectors_votes(rows)
     ticks = np.arange(0, 50 * 10**6, 10**6, dtype=np.int64)
     spec = EffectorSpec("e", rng[0], rng[1], Idle.hold(0.0))
     pol = get_policy(policy)
@@ -384,18 +392,13 @@ def test_weighteds_walk_form_gives_the_per_tick_bits_whatever_the_priorities(odd
     nothing): a block holding a NaN or negative priority (a log breaking the contract) is
     fused the table's way; -0.0 is the walk's. Same bits as the live engine either way."""
     from bbs_replay import get_policy
-    from bbs_replay.runlog import EffectorSpec, votes_frame
+    from bbs_replay.runlog import EffectorSpec
 
     rng = random.Random(7)
     rows = [(k * 10**6, rng.choice("abc"), rng.choice([-1.0, -0.0, 0.0, 2.0, rng.uniform(-3, 3)]),
              odd if k % 17 == 5 else rng.choice([0.0, 1.0, 2.5, P_MAX]), 40 * 10**6, k)
             for k in range(300)]  # fmt: skip
-    frame = votes_frame({
-        "behavior": [r[1] for r in rows], "effector": ["e"] * len(rows),
-        "value": [r[2] for r in rows], "priority": [r[3] for r in rows],
-        "lifetime_ns": [r[4] for r in rows], "cast_ns": [r[0] for r in rows],
-        "arrival_ns": [r[0] for r in rows], "seq": [r[5] for r in rows],
-    })  # fmt: skip
+    frame = one_effectors_votes(rows)
     ticks = np.arange(0, 320 * 10**6, 3 * 10**6, dtype=np.int64)
     spec = EffectorSpec("e", -np.inf, np.inf, Idle.hold(0.0))
     for policy in ("weighted_accumulate", "consume_once"):
