@@ -326,13 +326,13 @@ class ProcessRecorder(BaseSink):
         last = next((ln.strip() for ln in reversed(lines) if ln.strip()), "")
         return last[:200]
 
-    def _wait_ready(self, timeout: float) -> bool:
-        """Wait at most ``timeout`` seconds for the writer's ``ready``; ``False`` if it did
-        not come (the writer died starting, or is stuck)."""
-        deadline = time.monotonic() + timeout
+    def _wait_ready(self, timeout: float | None) -> bool:
+        """Wait at most ``timeout`` seconds (``None``: as long as it takes) for the writer's
+        ``ready``; ``False`` if it did not come (the writer died starting, or is stuck)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
         while not self._ready and not self._eof and self._fd >= 0:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([self._fd], [], [], left)[0]:
+            left = None if deadline is None else deadline - time.monotonic()
+            if (left is not None and left <= 0) or not select.select([self._fd], [], [], left)[0]:
                 return False
             self._collect(block=False)
         return self._ready
@@ -396,12 +396,7 @@ class ProcessRecorder(BaseSink):
     def ready(self, timeout: float | None = None) -> bool:
         """Wait until the writer has started (imported what it needs); ``True`` if it has.
         Only for measuring: the run never needs to wait (its batches queue)."""
-        if self.inline or self._ready:
-            return True
-        if self._fd < 0 or not select.select([self._fd], [], [], timeout)[0]:
-            return False
-        self._collect(block=False)
-        return self._ready
+        return self.inline or self._wait_ready(timeout)
 
     # -- this process's side
     def start(self, run: RunInfo) -> None:
