@@ -720,11 +720,12 @@ def iter_batches(
             size = 0
     groups = [g for g in groups if g]
     pool = [np.zeros(0, np.uint8), np.zeros(0, np.uint8)] if reuse else None
-    pending = _start(s, groups[0], pool, 0) if groups else None
+    pending = _start(s, groups[0], pool, 0, channels) if groups else None
     for k, group in enumerate(groups):
         current = pending
         # batch k - 1's buffer: the caller let it go when it asked for batch k
-        pending = _start(s, groups[k + 1], pool, (k + 1) % 2) if k + 1 < len(groups) else None
+        pending = (_start(s, groups[k + 1], pool, (k + 1) % 2, channels)
+                   if k + 1 < len(groups) else None)  # fmt: skip
         yield _batch(s, group, channels, current)
     if s.loose:
         yield _loose_batch(s, channels)
@@ -840,24 +841,56 @@ def _fill(
 
     dctx = zstandard.ZstdDecompressor()
     res = []
-    for c, at in run:
-        raw = s.data[c.records_offset : c.records_offset + c.records_length]
-        try:
-            buf = (
-                dctx.decompress(raw, max_output_size=c.uncompressed_size)
-                if c.compression == "zstd"
-                else raw
-            )
-        except Exception:
-            res.append((-1, 0))
-            continue
-        n = len(buf)
-        if n != c.uncompressed_size:
-            res.append((-1, 0))
-            continue
-        out[at : at + n] = np.frombuffer(buf, dtype=np.uint8)
-        res.append((n, zlib.crc32(buf) if want_crc and c.crc else 0))
+    with memoryview(s.data) as data, memoryview(out) as dest:  # type: ignore[arg-type]
+        for c, at in run:
+            size = c.uncompressed_size
+            with data[c.records_offset : c.records_offset + c.records_length] as raw, dest[
+                at : at + size
+            ] as slot:  # fmt: skip
+                n = _decompress_into(dctx, raw, slot) if c.compression == "zstd" else -1
+                if c.compression != "zstd" and len(raw) == size:
+                    slot[:] = raw
+                    n = size
+                if n != size:
+                    res.append((-1, 0))
+                    continue
+                res.append((n, zlib.crc32(slot) if want_crc and c.crc else 0))
     return res
+
+
+def _decompress_into(dctx: Any, raw: memoryview, slot: memoryview) -> int:
+    """Decompress the zstd frame ``raw`` straight into ``slot``: its length when the frame
+    declares and holds exactly ``len(slot)`` bytes, else -1 (the caller then leaves the
+    batch to :func:`_records`, which names any damage). Why not ``dctx.decompress``: it
+    returns a new bytes object, which was then copied into the batch buffer (0.04 s of a
+    1.2M-message load(), cold memory both ways), and the compressed bytes were copied out of
+    the mapped file first. It accepts no more than :func:`_records` does: a first frame of
+    exactly the declared size that ends cleanly (anything after it, another frame or other
+    bytes, is left to ``_records``); a frame that does not say its size is decompressed as
+    there, then copied."""
+    import zstandard
+
+    size = len(slot)
+    try:
+        declared = zstandard.get_frame_parameters(raw).content_size
+        if declared == zstandard.CONTENTSIZE_UNKNOWN:
+            buf = dctx.decompress(raw, max_output_size=size)
+            if len(buf) != size:
+                return -1
+            slot[:] = buf
+            return size
+        if declared != size:
+            return -1
+        with dctx.stream_reader(raw, read_size=len(raw) + 1, read_across_frames=False) as r:
+            n = 0
+            while n < size:
+                k = r.readinto(slot[n:])
+                if not k:
+                    return -1
+                n += k
+            return n if not r.read(1) else -1  # the frame's end (and checksum) read
+    except Exception:
+        return -1
 
 
 @dataclass
@@ -869,13 +902,19 @@ class _Pending:
     out: np.ndarray
     want_crc: bool
     parts: list[Future[list[tuple[int, int]]]]
+    #: the message index pass (:func:`_index_pass`), started with the decompression when
+    #: the data section's CRC vouches for the indexes
+    index: Future[tuple[Any, ...]] | None = None
+    channels: set[int] | None = None
 
 
 def _start(s: Scan, group: list[ChunkRef], pool: list[np.ndarray] | None = None,
-           slot: int = 0) -> _Pending | None:  # fmt: skip
+           slot: int = 0, channels: set[int] | None = None) -> _Pending | None:  # fmt: skip
     """Start decompressing ``group`` on the worker threads (``None`` when a chunk needs the
-    plain loop). Pure, like :func:`_fill`: nothing is judged until :func:`_batch_parallel`.
-    ``pool``: buffers to reuse (``pool[slot]``, replaced when too small)."""
+    plain loop), and, when the data section's CRC vouches for its message indexes, reading
+    them (for ``channels``). Pure, like :func:`_fill`: nothing is judged until
+    :func:`_batch_parallel`. ``pool``: buffers to reuse (``pool[slot]``, replaced when too
+    small)."""
     if any(c.bad is not None or c.compression not in ("", "zstd") for c in group):
         return None
     want_crc = not s.verified
@@ -892,11 +931,17 @@ def _start(s: Scan, group: list[ChunkRef], pool: list[np.ndarray] | None = None,
             pool[slot] = fresh(-(-(base + _PAD) // (1 << 20)) << 20, np.uint8)  # whole MiBs
         out = pool[slot][: base + _PAD]
     out[base:] = 0
+    index = None
+    if s.verified and all(c.message_index is not None for c in group):
+        # first in the queue: it needs only the file, and the batch waits for it as for
+        # its decompression (on the calling thread it was 0.04 s of the benchmark log's
+        # load(), while the workers, one batch ahead, waited)
+        index = _pool().submit(_index_pass, s, slots, channels, base)
     k = min(_WORKERS, len(slots))
     step = -(-len(slots) // k)
     runs = [slots[i : i + step] for i in range(0, len(slots), step)]
     parts = [_pool().submit(_fill, s, r, out, want_crc) for r in runs]
-    return _Pending(group, slots, out, want_crc, parts)
+    return _Pending(group, slots, out, want_crc, parts, index, channels)
 
 
 def _batch_parallel(
@@ -904,17 +949,20 @@ def _batch_parallel(
 ) -> Batch | None:
     """The batch, built by worker threads (``pending``: already started); ``None`` when a
     chunk needs the plain loop."""
-    if pending is None or pending.group is not group:
-        pending = _start(s, group)
+    if pending is None or pending.group is not group or pending.channels != channels:
+        pending = _start(s, group, channels=channels)
     if pending is None:
         return None
     slots, out, want_crc = pending.slots, pending.out, pending.want_crc
     got = [r for part in pending.parts for r in part.result()]
+    read = pending.index.result() if pending.index is not None else None
     for (c, _at), (n, crc) in zip(slots, got, strict=True):
         if n < 0 or (want_crc and not c.checked and c.crc and crc != c.crc):
             return None  # the plain loop names the damage
     if s.verified and all(c.message_index is not None for c in group):
-        return _trusted_batch(s, slots, channels, out)
+        if read is None:
+            read = _index_pass(s, slots, channels, out.size - _PAD)
+        return _trusted_batch(s, slots, out, read)
     offs: dict[int, list[np.ndarray]] = {}
     times: dict[int, list[np.ndarray]] = {}
     view = memoryview(out)  # type: ignore[arg-type]
@@ -937,15 +985,15 @@ def _batch_parallel(
     return _finish_batch(view, offs, times, out)
 
 
-def _trusted_batch(
-    s: Scan, slots: list[tuple[ChunkRef, int]], channels: set[int] | None, out: np.ndarray
-) -> Batch:
+def _index_pass(
+    s: Scan, slots: list[tuple[ChunkRef, int]], channels: set[int] | None, n_buf: int
+) -> tuple[Any, ...]:
     """The batch's message indexes, vouched for by the data section's CRC, read by one
-    compiled pass (``wirekernel.index_rows``). Why: the same reading in Python
-    (:func:`_trusted`, a numpy view and two conversions per index record, then a join per
-    channel and a sort of each batch's rows into file order) was about 0.1 s of a
-    1000-chunk file's ``load()``, 14,000 records of a few dozen entries each. The checks are
-    :func:`_trusted`'s (a record of another kind or channel is a corrupt file)."""
+    compiled pass (``wirekernel.index_rows``; judged by :func:`_trusted_batch`). Why: the
+    same reading in Python (:func:`_trusted`, a numpy view and two conversions per index
+    record, then a join per channel and a sort of each batch's rows into file order) was
+    about 0.1 s of a 1000-chunk file's ``load()``, 14,000 records of a few dozen entries
+    each. Pure (it runs on a worker thread): it reads the file, writes nothing."""
     from . import wirekernel
 
     p_ioff: list[int] = []
@@ -954,7 +1002,6 @@ def _trusted_batch(
     chunk_pairs = [0]
     for c, at in slots:
         assert c.message_index is not None
-        c.checked = True
         for cid, ioff in c.message_index.items():
             p_ioff.append(ioff)
             p_cid.append(cid)
@@ -962,13 +1009,24 @@ def _trusted_batch(
         chunk_pairs.append(len(p_ioff))
     wanted = sorted({c for c in p_cid if channels is None or c in channels})
     slot_of = {c: j for j, c in enumerate(wanted)}
-    cids = np.array(p_cid, dtype=np.int64)
-    err, q, off, tim, seg, all_off, all_slot, ordered = wirekernel.index_rows(
-        np.frombuffer(s.data, dtype=np.uint8), np.array(p_ioff, dtype=np.int64), cids,
+    found = wirekernel.index_rows(
+        np.frombuffer(s.data, dtype=np.uint8), np.array(p_ioff, dtype=np.int64),
+        np.array(p_cid, dtype=np.int64),
         np.array([slot_of.get(c, -1) for c in p_cid], dtype=np.int64),
         np.array(p_base, dtype=np.int64), np.array(chunk_pairs, dtype=np.int64), len(wanted),
-        out.size - _PAD,
+        n_buf,
     )  # fmt: skip
+    return (p_ioff, wanted, *found)
+
+
+def _trusted_batch(
+    s: Scan, slots: list[tuple[ChunkRef, int]], out: np.ndarray, index: tuple[Any, ...]
+) -> Batch:
+    """The batch from its message indexes as :func:`_index_pass` read them. The checks are
+    :func:`_trusted`'s (a record of another kind or channel is a corrupt file)."""
+    for c, _at in slots:
+        c.checked = True
+    p_ioff, wanted, err, q, off, tim, seg, all_off, all_slot, ordered = index
     if err == 1:
         raise LogError(f"{s.path}: corrupt MCAP: no message index at byte {p_ioff[q]}")
     if err == 2:

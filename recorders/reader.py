@@ -445,7 +445,7 @@ class _Loader:
         log_t = np.empty(m, dtype=np.int64)
         pub_t = np.empty(m, dtype=np.int64)
         bad = np.zeros(m, dtype=bool)
-        failed = wirekernel.decode_rows(
+        failed = wirekernel.decode_batch(
             batch.buf, len(batch.raw) - 16, off, cid, plan.chan_k, plan.spec, plan.slot_of,
             plan.tgt, orow, plan.cand, plan.centry, plan.cbytes, table.block, at, sidx, log_t,
             pub_t, bad,

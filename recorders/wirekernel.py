@@ -28,6 +28,11 @@ while it runs.
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -80,7 +85,7 @@ _MAX_OCCURRENCES = 32
 
 @njit(cache=True, nogil=True)
 def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, centry, cbytes,
-                out, at, sidx, log_t, pub_t, bad):
+                out, at, sidx, s_at, log_t, pub_t, bad):
     """Check and decode the message records at ``buf[off[i]:]`` (channel ``cid[i]``).
 
     ``chan_k[c]``: the spec row of channel ``c`` (-1: no bulk decoding, every row ``bad``).
@@ -90,8 +95,9 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
     names a string column may hold, as ``centry`` (offset, length) into ``cbytes``; its
     column receives the matched name's number, -1 for an absent or empty string. Row ``i``
     of a numeric column ``j`` is ``out[orow[j], at + i]``, of a string column
-    ``sidx[orow[j], i]``; ``log_t``, ``pub_t`` and ``bad`` are per row. Returns -1, or the
-    first row whose record does not hold.
+    ``sidx[orow[j], s_at + i]``; ``log_t``, ``pub_t`` and ``bad`` are per row (so two
+    calls on two threads can decode the two halves of a batch into the same blocks).
+    Returns -1, or the first row whose record does not hold.
 
     Layouts: a message parsed field by field (and whole) becomes its channel's template:
     the bytes that fix its structure (tags, length prefixes, varints' continuation bits)
@@ -296,7 +302,7 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
                     if got < 0:
                         ok = False
                         break
-                sidx[orow[j], i] = got
+                sidx[orow[j], s_at + i] = got
                 continue
             kind = spec[k, j, 2]
             r = vals[j]
@@ -338,6 +344,53 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
         if not ok:
             bad[i] = True
     return -1
+
+
+# Why two threads: this pass is most of a load()'s work on the calling thread (0.14 s of
+# 0.32 s on the 1.2M-message benchmark log) while the other core, after its share of the
+# decompression, waits. Rows are independent (a record's checks and fields are its own; the
+# layouts remembered are only a shortcut, each call learns its own), so the halves of a
+# batch are decoded at once into disjoint rows of the same blocks and give the same bytes.
+_SPLIT_ROWS = 65_536  # fewer rows: one call (the hand-off would cost more than it saves)
+_SIDE: list[ThreadPoolExecutor] = []
+_SIDE_LOCK = threading.Lock()
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _side() -> ThreadPoolExecutor:
+    with _SIDE_LOCK:
+        if not _SIDE:
+            _SIDE.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="bbs-decode"))
+        return _SIDE[0]
+
+
+def decode_batch(buf: np.ndarray, n_data: int, off: np.ndarray, cid: np.ndarray,
+                 *tables_out_at_sidx_log_t_pub_t_bad: Any) -> int:
+    """:func:`decode_rows` over all of a batch's rows (``sidx`` and the per-row arrays have
+    one column per row): with more than one core and enough rows, the second half on a
+    thread of its own while this one decodes the first. Returns what
+    :func:`decode_rows` returns for the whole batch."""
+    *tables, out, at, sidx, log_t, pub_t, bad = tables_out_at_sidx_log_t_pub_t_bad
+    kernel: Any = decode_rows
+    m = off.shape[0]
+    if m < 2 * _SPLIT_ROWS or _cores() < 2:
+        return int(kernel(buf, n_data, off, cid, *tables, out, at, sidx, 0, log_t, pub_t, bad))
+    h = m // 2
+    args = (buf, n_data, off[h:], cid[h:], *tables, out, at + h, sidx, h, log_t[h:],
+            pub_t[h:], bad[h:])  # fmt: skip
+    second = _side().submit(kernel, *args)
+    first = int(kernel(buf, n_data, off[:h], cid[:h], *tables, out, at, sidx, 0, log_t[:h],
+                       pub_t[:h], bad[:h]))  # fmt: skip
+    rest = int(second.result())
+    if first >= 0:
+        return first
+    return rest + h if rest >= 0 else -1
 
 
 @njit(cache=True, inline="always")
@@ -482,7 +535,8 @@ def warm_up() -> None:
                         np.zeros((1, 64), np.int64), np.zeros(1, np.int64),
                         np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),
                         np.zeros((0, 2), np.int64), ro, np.zeros((1, 0), np.uint64), 0,
-                        np.zeros((1, 0), np.int64), z, z, np.zeros(0, dtype=np.bool_))  # fmt: skip
+                        np.zeros((1, 0), np.int64), 0, z, z,
+                        np.zeros(0, dtype=np.bool_))  # fmt: skip
 
     t = threading.Thread(target=run, name="bbs-kernels", daemon=True)
     _warm.append(t)

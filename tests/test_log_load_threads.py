@@ -236,3 +236,89 @@ def test_touching_the_columns_leaves_them_zero_and_writable() -> None:
     assert not whole.any() and not part.any() and not own.any()
     whole[1, 999] = 5
     assert int(whole.sum()) == 5
+
+
+def _records(m: int) -> np.ndarray:
+    """``m`` message records of channel 1 with empty data, 31 bytes each, padded."""
+    rec = bytearray()
+    for i in range(m):
+        rec += bytes([5]) + (22).to_bytes(8, "little") + (1).to_bytes(2, "little")
+        rec += (i).to_bytes(4, "little") + (1000 + i).to_bytes(8, "little")
+        rec += (2000 + i).to_bytes(8, "little")
+    return np.frombuffer(bytes(rec) + bytes(16), dtype=np.uint8)
+
+
+@pytest.mark.parametrize("broken", [[], [2], [-3], [5, -3]])
+def test_a_batch_decoded_in_two_halves_fails_where_it_fails_whole(
+    broken: list[int], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The two halves of a batch (on two threads) give the same first failing row as one
+    call over all of it (the caller then reads nothing of the batch: a corrupt file), and
+    when none fails the same times and ``bad`` rows."""
+    m = 40
+    buf = _records(m)
+    off = np.arange(m, dtype=np.int64) * 31
+    for i in broken:
+        off[i] = -1  # an index entry that points at no message
+    results = []
+    for split in (1 << 30, 4):
+        monkeypatch.setattr(wirekernel, "_SPLIT_ROWS", split)
+        log_t, pub_t = np.zeros(m, np.int64), np.zeros(m, np.int64)
+        bad = np.zeros(m, dtype=bool)
+        failed = wirekernel.decode_batch(
+            buf, buf.size - 16, off, np.ones(m, np.int64), np.array([-1, -1]),
+            np.zeros((1, 1, 3), np.int64), np.full((1, 64), -1, np.int64),
+            np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),
+            np.zeros((0, 2), np.int64), np.zeros(1, np.uint8), np.zeros((1, m), np.uint64), 0,
+            np.zeros((1, m), np.int64), log_t, pub_t, bad,
+        )  # fmt: skip
+        results.append((failed, log_t.tolist(), pub_t.tolist(), bad.tolist()))
+    first = min((i % m for i in broken), default=-1)
+    assert results[0][0] == results[1][0] == first
+    if not broken:
+        assert results[0] == results[1]
+        assert results[0][1] == [1000 + i for i in range(m)] and all(results[0][3])
+
+
+def test_logs_decoded_in_two_halves_read_the_same(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every batch split in two halves (decoded at once on two threads) gives every
+    fixture log, and each kind of damage, exactly what one pass gives."""
+    paths = [*sorted((ROOT / "fixtures" / "logs").glob("*.mcap")), *damaged(tmp_path)]
+    monkeypatch.setattr(wirekernel, "_SPLIT_ROWS", 1 << 30)
+    whole = [outcome(p) for p in paths]
+    monkeypatch.setattr(wirekernel, "_SPLIT_ROWS", 2)
+    monkeypatch.setattr(wirekernel, "_cores", lambda: 2)
+    assert [outcome(p) for p in paths] == whole
+
+
+def test_decompressing_into_the_batch_accepts_no_more_than_the_plain_loop() -> None:
+    """A chunk's zstd bytes decompressed straight into the batch buffer: accepted only when
+    the plain loop (``ZstdDecompressor.decompress``) gives the same bytes; anything else
+    (two frames, trailing bytes, a size other than declared) is left to the plain loop."""
+    import zstandard
+
+    z = zstandard.ZstdCompressor()
+    a, b = bytes(range(256)) * 40, bytes(reversed(range(256))) * 40
+    cases = [
+        (z.compress(a + b), len(a + b)), (z.compress(a) + z.compress(b), len(a + b)),
+        (z.compress(a + b) + b"junk", len(a + b)), (z.compress(a), len(a + b)),
+        (z.compress(a + b), len(a)), (z.compress(a + b)[:-3], len(a + b)),
+        (zstandard.ZstdCompressor(write_content_size=False).compress(a + b), len(a + b)),
+        (zstandard.ZstdCompressor(write_content_size=False).compress(a + b), len(a)),
+        (b"not zstd at all", 4),
+    ]  # fmt: skip
+    d = zstandard.ZstdDecompressor()
+    accepted = 0
+    for raw, size in cases:
+        try:
+            plain: bytes | None = d.decompress(raw, max_output_size=size)
+        except zstandard.ZstdError:
+            plain = None
+        slot = bytearray(size)
+        n = mcapscan._decompress_into(d, memoryview(raw), memoryview(slot))
+        if n >= 0:
+            accepted += 1
+            assert n == size and plain is not None and bytes(slot) == plain
+    assert accepted == 2  # the whole frame, with and without its size in the header

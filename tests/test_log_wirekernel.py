@@ -147,7 +147,7 @@ def test_compiled_decoder_matches_the_numpy_reference(schema: str) -> None:
         arr, n_data, off, np.full(m, 3, np.int64), np.array([-1, -1, -1, 0]), spec, slot_of,
         np.array([t for _, t in slots], dtype=np.int64), orow, cand,
         np.array(centry, dtype=np.int64).reshape(-1, 2), np.frombuffer(cbytes, np.uint8),
-        out, 0, sidx, log_t, pub_t, bad,
+        out, 0, sidx, 0, log_t, pub_t, bad,
     )  # fmt: skip
     assert failed == -1
     assert (log_t == 1000 + np.arange(m)).all() and (pub_t == 2000 + np.arange(m)).all()
