@@ -25,7 +25,6 @@ import struct
 import sys
 import tempfile
 import time
-import zlib
 from collections import defaultdict
 from typing import IO, Any
 
@@ -42,6 +41,8 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+
+from .checksum import crc32
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -191,7 +192,7 @@ class ChunkedWriter:
     def _write(self, data: bytes) -> None:
         self._stream.write(data)
         self._pos += len(data)
-        self._crc = zlib.crc32(data, self._crc)
+        self._crc = crc32(data, self._crc)
 
     def _emit(self, record: Any) -> int:
         """Write one top-level record; return its offset."""
@@ -380,7 +381,7 @@ class ChunkedWriter:
         end = max([max(flat[::2]) for flat in self._index.values()])
         compression = "" if self._compression == "none" else self._compression
         chunk_offset = self._pos
-        self._write(_chunk_head(start, end, len(data), zlib.crc32(data), compression,
+        self._write(_chunk_head(start, end, len(data), crc32(data), compression,
                                 len(compressed)) + compressed)  # fmt: skip
         chunk_length = self._pos - chunk_offset
         index_start = self._pos
@@ -433,7 +434,7 @@ class ChunkedWriter:
 
         def put(data: bytes) -> None:
             nonlocal crc
-            crc = zlib.crc32(data, crc)
+            crc = crc32(data, crc)
             self._write(data)
 
         def group(opcode: int, records: list[Any] | Any) -> None:
@@ -475,7 +476,7 @@ class ChunkedWriter:
         for o in offsets:
             o.write(rb)
         put(_end(rb))
-        crc = zlib.crc32(
+        crc = crc32(
             RECORD_HEADER.pack(Opcode.FOOTER, FOOTER_BODY.size)
             + struct.pack("<QQ", summary_start, summary_offset_start),
             crc,

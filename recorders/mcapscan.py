@@ -25,7 +25,6 @@ import io
 import mmap
 import os
 import struct
-import zlib
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -39,6 +38,7 @@ from mcap.records import Channel, ChunkIndex, Metadata, MetadataIndex, Schema, S
 
 from bbs_replay.errors import LogError
 
+from .checksum import crc32
 from .mcapio import (
     CHUNK_HEAD,
     FOOTER_BODY,
@@ -236,7 +236,7 @@ def _read_summary(s: Scan) -> bool:
     try:
         if not len(MAGIC) < summary_start <= fpos:
             raise _BadError(f"the footer's summary start {summary_start} is outside the file")
-        if crc and zlib.crc32(d[summary_start : fpos + FOOTER_SIZE - 4]) != crc:
+        if crc and crc32(d[summary_start : fpos + FOOTER_SIZE - 4]) != crc:
             raise _BadError("its CRC does not match")
         job = _data_crc_job(s, summary_start - _DATA_END_SIZE)
         try:
@@ -386,7 +386,7 @@ def _data_crc(s: Scan, at: int) -> int | None:
 def _crc_holds(d: Any, at: int, crc: int) -> bool:
     """Whether the CRC of ``d[:at]`` is ``crc``; the pages read are let go (see _release)."""
     with memoryview(d) as view, view[:at] as section:  # no copy of the file
-        holds = zlib.crc32(section) == crc
+        holds = crc32(section) == crc
     if isinstance(d, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
         with contextlib.suppress(OSError, ValueError):
             d.madvise(mmap.MADV_DONTNEED, 0, at // mmap.PAGESIZE * mmap.PAGESIZE)
@@ -395,7 +395,7 @@ def _crc_holds(d: Any, at: int, crc: int) -> bool:
 
 def _data_crc_job(s: Scan, at: int) -> Future[bool] | None:
     """The data section's CRC check (:func:`_check_data_crc`), started on a worker thread.
-    Why: ``zlib.crc32`` releases the GIL, and over the whole data section (0.02 s for the
+    Why: ``crc32`` releases the GIL, and over the whole data section (0.02 s for the
     45 MB benchmark log) it ran on the calling thread after the summary was parsed; this
     way it runs while the summary is parsed. The verdict is judged where it was, after the
     chunk indexes (:func:`_judge_data_crc`), so notes and results are the same."""
@@ -594,7 +594,7 @@ def _records(s: Scan, c: ChunkRef, *, quiet: bool = False) -> bytes | None:
     if why is None and len(buf) != c.uncompressed_size:
         why = f"{len(buf)} bytes decompressed, {c.uncompressed_size} declared"
     if why is None and not c.checked and not (s.verified and not quiet):
-        if c.crc and zlib.crc32(buf) != c.crc:
+        if c.crc and crc32(buf) != c.crc:
             why = "CRC mismatch"
         elif not c.crc and not _tiles(buf):  # no CRC: at least its structure must hold
             why = "its records do not add up to its length"
@@ -814,7 +814,7 @@ def _trusted(s: Scan, c: ChunkRef) -> dict[int, np.ndarray]:
 # Why a hand-written path: the plain loop below decompresses one chunk after another on one
 # core and then joins the chunks into one buffer (a second copy of the whole batch, of cold
 # memory, which cost more than the decompression itself: 0.2 s of a 0.9 s load()). Here each
-# worker thread decompresses a contiguous run of the batch's chunks (zstandard and zlib.crc32
+# worker thread decompresses a contiguous run of the batch's chunks (zstandard and crc32
 # release the GIL) and copies each one, still hot in cache, straight into its slot of one
 # preallocated buffer; the CRCs are computed in the same threads. Everything that may note
 # damage (CRC mismatch, a wrong size, message index checks) is then judged in the calling
@@ -854,7 +854,7 @@ def _fill(
                 if n != size:
                     res.append((-1, 0))
                     continue
-                res.append((n, zlib.crc32(slot) if want_crc and c.crc else 0))
+                res.append((n, crc32(slot) if want_crc and c.crc else 0))
     return res
 
 

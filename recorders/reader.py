@@ -462,19 +462,43 @@ class _Loader:
         )
         return _Fields(msg, self.s.path, self.s.channels[c].topic)
 
-    def _times(
-        self, what: str, own: np.ndarray, log_t: np.ndarray, cast: np.ndarray | None,
-        pub_t: np.ndarray | None, bad: np.ndarray, cid: np.ndarray,
-    ) -> None:
-        """Count the rows (decoded in bulk) whose own time disagrees with the record's."""
-        off = (own != log_t) & ~bad
-        if cast is not None and pub_t is not None:
-            off |= (cast != pub_t) & ~bad
-        if off.any():
-            i = int(np.argmax(off))
+    def _finish(
+        self, what: str, cid: np.ndarray, a: tuple[dict[int, int], np.ndarray, str],
+        b: tuple[dict[int, int], np.ndarray, str] | None, own: np.ndarray, log_t: np.ndarray,
+        cast: np.ndarray | None, pub_t: np.ndarray | None, bad: np.ndarray,
+    ) -> int:  # fmt: skip
+        """A decoded batch's name columns from the rows' channels (``a``, ``b``: per-channel
+        codes, the column, the ``used`` set it adds to), its own times of 0 from the
+        records', and a count of the rows (decoded in bulk) whose own time then disagrees
+        with the record's (``wirekernel.finish_rows``). Returns the number of ``bad`` rows
+        (the generic decoder's)."""
+        top = int(cid.max(initial=0)) + 1
+
+        def lut(codes: dict[int, int]) -> np.ndarray:
+            table = np.zeros(max(top, max(codes, default=0) + 1), dtype=np.uint32)
+            for c, code in codes.items():
+                table[c] = code
+            return table
+
+        none_i = np.zeros(0, dtype=np.int64)
+        lut_a = lut(a[0])
+        lut_b = lut(b[0]) if b is not None else np.zeros(1, dtype=np.uint32)
+        used_a = np.zeros(int(lut_a.max(initial=0)) + 1, dtype=bool)
+        used_b = np.zeros(int(lut_b.max(initial=0)) + 1, dtype=bool)
+        n_bad, n_off, i = wirekernel.finish_rows(
+            cid, lut_a, a[1], lut_b, b[1] if b is not None else np.zeros(0, np.uint32), used_a,
+            used_b, own, log_t, cast if cast is not None else none_i,
+            pub_t if pub_t is not None else none_i, bad,
+        )  # fmt: skip
+        self.used[a[2]].update(np.flatnonzero(used_a).tolist())
+        if b is not None:
+            self.used[b[2]].update(np.flatnonzero(used_b).tolist())
+        self.generic_rows += int(n_bad)
+        if n_off:
             topic = self.s.channels[int(cid[i])].topic
-            self.problem("arrival_log_time", int(off.sum()), f"{topic}: {what} at "
+            self.problem("arrival_log_time", int(n_off), f"{topic}: {what} at "
                          f"{int(own[i])} ns, log_time {int(log_t[i])}")  # fmt: skip
+        return int(n_bad)
 
     def _votes(self, batch: Batch) -> None:
         off, cid = self._rows(batch, self.vote_ch)
@@ -491,15 +515,13 @@ class _Loader:
         cast = t.col("cast_ns", rows).view(np.int64)
         eff_names, beh_names = t.col("effector", rows), t.col("behavior", rows)
         en, bn = self.names["effector"], self.names["behavior"]
-        eff_names[:] = _lut(cid, {c: en.code(e) for c, (e, _) in self.vote_ch.items()})
-        beh_names[:] = _lut(cid, {c: bn.code(b) for c, (_, b) in self.vote_ch.items()})
-        zero = arr == 0
-        arr[zero] = log_t[zero]
-        zero = cast == 0
-        cast[zero] = pub_t[zero]
-        self._times("vote", arr, log_t, cast, pub_t, bad, cid)
-        self.generic_rows += int(bad.sum())
-        for i in np.flatnonzero(bad).tolist():
+        n_bad = self._finish(
+            "vote", cid, ({c: en.code(e) for c, (e, _) in self.vote_ch.items()}, eff_names,
+                          "vote_effector"),
+            ({c: bn.code(b) for c, (_, b) in self.vote_ch.items()}, beh_names, "vote_behavior"),
+            arr, log_t, cast, pub_t, bad,
+        )  # fmt: skip
+        for i in np.flatnonzero(bad).tolist() if n_bad else ():
             c = int(cid[i])
             msg = self._generic(batch, c, int(off[i]))
             value[i], prio[i] = msg.value, msg.priority
@@ -519,8 +541,8 @@ class _Loader:
             ):
                 self.problem("topic_name", 1, f"{self.s.channels[c].topic}: a vote of "
                              f"{msg.behavior!r} on {msg.effector!r}")  # fmt: skip
-        self.used["vote_effector"] |= _used(eff_names)
-        self.used["vote_behavior"] |= _used(beh_names)
+            self.used["vote_effector"].add(int(eff_names[i]))
+            self.used["vote_behavior"].add(int(beh_names[i]))
 
     def _outputs(self, batch: Batch) -> None:
         off, cid = self._rows(batch, self.out_ch)
@@ -535,19 +557,18 @@ class _Loader:
         n_live = t.col("n_live", rows).view(np.int64)
         clamped = t.col("clamped", rows)
         tt = t.col("t_ns", rows).view(np.int64)
-        zero = np.flatnonzero(tt == 0)
-        tt[zero] = log_t[zero]
-        self._times("output", tt, log_t, None, None, bad, cid)
         en = self.names["out_effector"]
         eff_names = t.col("effector", rows)
-        eff_names[:] = _lut(cid, {c: en.code(e) for c, e in self.out_ch.items()})
+        n_bad = self._finish(
+            "output", cid, ({c: en.code(e) for c, e in self.out_ch.items()}, eff_names,
+                            "output_effector"), None, tt, log_t, None, None, bad,
+        )  # fmt: skip
         wn = self.names["winner"]
         # a matched winner's number in winner_names, -1 for none: its code (last: None)
         wlut = np.array([wn.code(x) for x in self.winner_names] + [wn.code(None)], np.int64)
         winner = t.col("winner", rows)
         winner[:] = wlut[strings["winner"]]
-        self.generic_rows += int(bad.sum())
-        for i in np.flatnonzero(bad).tolist():
+        for i in np.flatnonzero(bad).tolist() if n_bad else ():
             c = int(cid[i])
             msg = self._generic(batch, c, int(off[i]))
             value[i], mode[i], n_live[i], clamped[i] = msg.value, msg.mode, msg.n_live, msg.clamped
@@ -561,6 +582,7 @@ class _Loader:
                              f"{msg.effector!r}")  # fmt: skip
             if msg.effector:
                 eff_names[i] = en.code(msg.effector)
+            self.used["output_effector"].add(int(eff_names[i]))
             winner[i] = wn.code(msg.winner or None)
         mn = self.names["mode"]
         chans = np.unique(cid).tolist()
@@ -577,7 +599,6 @@ class _Loader:
                 codes = np.array([mn.code(names.get(k, f"MODE_{k}")) for k in nums.tolist()])
                 modes[sel] = codes[inverse]
             mode[:] = modes
-        self.used["output_effector"] |= _used(eff_names)
 
     # -- frames
     def _result(self) -> RunLog:
@@ -815,21 +836,6 @@ class _Names:
             c = self._codes[name] = len(self.values)
             self.values.append(name)
         return c
-
-
-def _used(codes: np.ndarray) -> set[int]:
-    """The distinct codes in ``codes`` (small non-negative ints), without a sort."""
-    return set(np.flatnonzero(np.bincount(codes)).tolist()) if codes.size else set()
-
-
-def _lut(cid: np.ndarray, codes: Mapping[int, int]) -> np.ndarray:
-    """Per-row codes from per-channel codes."""
-    top = int(cid.max()) + 1 if cid.size else 1
-    table = np.zeros(top, dtype=np.int64)
-    for c, code in codes.items():
-        if c < top:
-            table[c] = code
-    return np.asarray(table[cid])
 
 
 def _frame(

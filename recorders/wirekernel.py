@@ -502,6 +502,49 @@ def index_rows(data, p_ioff, p_cid, p_slot, p_base, chunk_pairs, nslot, n_buf):
     return 0, -1, off, tim, seg, all_off, all_slot, ordered
 
 
+@njit(cache=True, nogil=True)
+def finish_rows(cid, lut_a, out_a, lut_b, out_b, used_a, used_b, own, rec, own2, rec2, bad):
+    """The rest of a decoded batch, in one pass over its rows (it was eight numpy passes
+    and gathers, 0.05 s of the benchmark log's load()): each name column's code from the
+    row's channel (``out_a[i] = lut_a[cid[i]]``; ``out_b`` likewise unless it is empty),
+    ``used_a``/``used_b`` marking the codes of the rows that are not ``bad`` (the caller
+    adds those of the ``bad`` rows it decodes itself), an own time of 0 set to the record's
+    (``own[i] = rec[i]``; ``own2`` with ``rec2`` likewise unless empty), and the rows not
+    ``bad`` whose own times then disagree with the record's. Returns (``bad`` rows, rows
+    that disagree, the first of them or -1)."""
+    m = cid.shape[0]
+    two = out_b.shape[0] > 0
+    times2 = own2.shape[0] > 0
+    n_bad = 0
+    n_off = 0
+    first = -1
+    for i in range(m):
+        c = cid[i]
+        a = lut_a[c]
+        out_a[i] = a
+        if two:
+            b = lut_b[c]
+            out_b[i] = b
+        if own[i] == 0:
+            own[i] = rec[i]
+        off = own[i] != rec[i]
+        if times2:
+            if own2[i] == 0:
+                own2[i] = rec2[i]
+            off = off or own2[i] != rec2[i]
+        if bad[i]:
+            n_bad += 1
+            continue
+        used_a[a] = True
+        if two:
+            used_b[b] = True
+        if off:
+            n_off += 1
+            if first < 0:
+                first = i
+    return n_bad, n_off, first
+
+
 _warm: list[object] = []
 
 
@@ -531,6 +574,9 @@ def warm_up() -> None:
             u8 = np.zeros(16, dtype=np.uint8)
             ro = np.frombuffer(bytes(16), dtype=np.uint8)
             index_rows(ro, z, z, z, z, np.zeros(1, np.int64), 0, 0)
+            u32 = np.zeros(0, dtype=np.uint32)
+            no = np.zeros(0, dtype=np.bool_)
+            finish_rows(z, z, u32, z, u32, no, no, z, z, z, z, no)
             decode_rows(u8, 0, z, z, z, np.zeros((1, 1, 3), np.int64),
                         np.zeros((1, 64), np.int64), np.zeros(1, np.int64),
                         np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),

@@ -52,6 +52,8 @@ def write_log(
     outputs: list[dict[str, Any]] | None = None, agent: dict[str, Any] | None = None,
     run: dict[str, str] | None = None, log_time: Callable[[dict[str, Any]], int] | None = None,
     output_schema: bytes | None = None,
+    publish_time: Callable[[dict[str, Any]], int] | None = None,
+    output_log_time: Callable[[dict[str, Any]], int] | None = None,
 ) -> Path:  # fmt: skip
     """A bbs log written with plain ``mcap``, records as given (no runtime checks)."""
     schemas = SchemaSet()
@@ -77,12 +79,14 @@ def write_log(
             topic = f"/bbs/votes/{v['effector']}/{v['behavior']}"
             ch = channel(topic, vs)
             t = log_time(v) if log_time else v["arrival_ns"]
-            w.add_message(ch, log_time=t, publish_time=v["cast_ns"],
+            pt = publish_time(v) if publish_time else v["cast_ns"]
+            w.add_message(ch, log_time=t, publish_time=pt,
                           data=vote_cls(**v).SerializeToString())  # fmt: skip
         for o in good_outputs() if outputs is None else outputs:
             topic = f"/bbs/effectors/{o['effector']}"
             ch = channel(topic, os_)
-            w.add_message(ch, log_time=o["t_ns"], publish_time=o["t_ns"],
+            t = output_log_time(o) if output_log_time else o["t_ns"]
+            w.add_message(ch, log_time=t, publish_time=o["t_ns"],
                           data=out_cls(**o).SerializeToString())  # fmt: skip
         w.add_metadata("bbs.summary", {"interrupted": "false", "mission": "{}"})
         w.finish()
@@ -117,6 +121,10 @@ def _vote(**kw: Any) -> list[dict[str, Any]]:
         ({"votes": _vote(cast_ns=10 * S)}, "vote_times", 1),
         ({"log_time": lambda v: v["arrival_ns"] + (7 if v["seq"] == 3 else 0)},
          "arrival_log_time", 1),
+        ({"publish_time": lambda v: v["cast_ns"] + (3 if v["seq"] in (2, 6) else 0)},
+         "arrival_log_time", 2),
+        ({"output_log_time": lambda o: o["t_ns"] + (5 if o["t_ns"] > 15 * S // 10 else 0)},
+         "arrival_log_time", 4),
         ({"agent": agent_json() | {"p_max": 50.0}}, "p_max", 1),
         ({"agent": agent_json(idle=None)}, "effector_idle", 1),
         ({"votes": _vote(effector="rudder")}, "effector_unknown", 1),
@@ -126,7 +134,8 @@ def _vote(**kw: Any) -> list[dict[str, Any]]:
         ({"outputs": [o | {"value": 5.0} for o in good_outputs()]}, "output_value", 20),
     ],
     ids=["priority>p_max", "lifetime<=0", "duplicate-seq", "decreasing-seq", "upper-case",
-         "cast-after-arrival", "arrival-vs-log_time", "p_max-disagrees", "no-idle",
+         "cast-after-arrival", "arrival-vs-log_time", "cast-vs-publish_time",
+         "t_ns-vs-log_time", "p_max-disagrees", "no-idle",
          "unknown-effector", "unknown-behavior", "no-outputs", "mode-7", "output-outside-range"],
 )  # fmt: skip
 def test_each_contract_break_is_named_and_counted(
