@@ -931,16 +931,17 @@ def _start(s: Scan, group: list[ChunkRef], pool: list[np.ndarray] | None = None,
             pool[slot] = fresh(-(-(base + _PAD) // (1 << 20)) << 20, np.uint8)  # whole MiBs
         out = pool[slot][: base + _PAD]
     out[base:] = 0
-    index = None
-    if s.verified and all(c.message_index is not None for c in group):
-        # first in the queue: it needs only the file, and the batch waits for it as for
-        # its decompression (on the calling thread it was 0.04 s of the benchmark log's
-        # load(), while the workers, one batch ahead, waited)
-        index = _pool().submit(_index_pass, s, slots, channels, base)
     k = min(_WORKERS, len(slots))
     step = -(-len(slots) // k)
     runs = [slots[i : i + step] for i in range(0, len(slots), step)]
     parts = [_pool().submit(_fill, s, r, out, want_crc) for r in runs]
+    index = None
+    if s.verified and all(c.message_index is not None for c in group):
+        # on a worker, after the decompression: it needs only the file. On the calling
+        # thread it was 0.04 s of the benchmark log's load() while the workers, one batch
+        # ahead, waited; the caller takes it back when no worker has begun it (the first
+        # batch, which the caller would otherwise wait for idle)
+        index = _pool().submit(_index_pass, s, slots, channels, base)
     return _Pending(group, slots, out, want_crc, parts, index, channels)
 
 
@@ -954,8 +955,13 @@ def _batch_parallel(
     if pending is None:
         return None
     slots, out, want_crc = pending.slots, pending.out, pending.want_crc
+    read = None
+    if pending.index is not None:
+        if pending.index.cancel():  # not begun: here, while the workers decompress
+            read = _index_pass(s, slots, channels, out.size - _PAD)
+        else:
+            read = pending.index.result()
     got = [r for part in pending.parts for r in part.result()]
-    read = pending.index.result() if pending.index is not None else None
     for (c, _at), (n, crc) in zip(slots, got, strict=True):
         if n < 0 or (want_crc and not c.checked and c.crc and crc != c.crc):
             return None  # the plain loop names the damage
