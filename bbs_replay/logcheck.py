@@ -54,7 +54,42 @@ CHECKS: dict[str, str] = {
 
 
 def _first(mask: np.ndarray) -> int:
-    return int(np.argmax(mask))
+    return int(np.argmax(mask)) if mask.size else 0
+
+
+#: votes from which the vote checks run compiled (bbs_replay/checkkernel.py); fewer are
+#: checked by numpy, without loading numba
+KERNEL_ROWS = 1 << 16
+_VOTE_CHECKS = ("vote_value", "vote_priority", "vote_lifetime", "vote_seq", "vote_times")
+
+
+def _vote_checks(
+    value: np.ndarray, prio: np.ndarray, life: np.ndarray, seq: np.ndarray, arr: np.ndarray,
+    cast: np.ndarray, p_max: float, *, compiled: bool | None = None,
+) -> tuple[dict[str, int], dict[str, int]]:  # fmt: skip
+    """Per vote check, how many votes break it and the row to name (the first that breaks
+    it; for ``vote_seq`` the vote whose seq is not above the previous one's; 0 when none).
+    ``compiled``: the kernel (default: for :data:`KERNEL_ROWS` votes or more, when the
+    columns are of the frames' types)."""
+    cols = (value, prio, life, seq, arr, cast)
+    if compiled is None:
+        compiled = value.size >= KERNEL_ROWS and all(
+            c.dtype == t for c, t in zip(cols, [np.float64] * 2 + [np.int64] * 4, strict=True)
+        )
+    if compiled:
+        from . import checkkernel
+
+        counts, firsts = checkkernel.vote_checks(*(checkkernel.frozen(c) for c in cols),
+                                                 float(p_max), MAX_NS)  # fmt: skip
+        return (dict(zip(_VOTE_CHECKS, counts.tolist(), strict=True)),
+                dict(zip(_VOTE_CHECKS, firsts.tolist(), strict=True)))  # fmt: skip
+    masks = [
+        ~np.isfinite(value), ~((prio >= 0.0) & (prio <= p_max)), (life <= 0) | (life > MAX_NS),
+        # (not np.diff: no int64 temporary of the column's size)
+        np.concatenate([[False], seq[1:] <= seq[:-1]]) if seq.size else seq < 0, arr < cast,
+    ]  # fmt: skip
+    return ({k: int(m.sum()) for k, m in zip(_VOTE_CHECKS, masks, strict=True)},
+            {k: _first(m) for k, m in zip(_VOTE_CHECKS, masks, strict=True)})  # fmt: skip
 
 
 def check_log(
@@ -83,20 +118,20 @@ def check_log(
             return (f"vote of {v['behavior'][i]!r} on {v['effector'][i]!r} at "
                     f"arrival_ns={int(arr[i])}")  # fmt: skip
 
-        bad = ~np.isfinite(value)
-        add("vote_value", bad.sum(), f"{where(_first(bad))}: value {value[_first(bad)]}")
-        bad = ~((prio >= 0.0) & (prio <= p_max))
-        add("vote_priority", bad.sum(),
-            f"{where(_first(bad))}: priority {prio[_first(bad)]} (p_max {p_max:g})")  # fmt: skip
-        bad = (life <= 0) | (life > MAX_NS)
-        add("vote_lifetime", bad.sum(), f"{where(_first(bad))}: lifetime_ns {life[_first(bad)]}")
-        if seq.size > 1:
-            bad = seq[1:] <= seq[:-1]  # (not np.diff: no int64 temporary of the column's size)
-            i = _first(bad) + 1
-            add("vote_seq", bad.sum(),
+        n, at = _vote_checks(value, prio, life, seq, arr, cast, p_max)
+        i = at["vote_value"]
+        add("vote_value", n["vote_value"], f"{where(i)}: value {value[i]}")
+        i = at["vote_priority"]
+        add("vote_priority", n["vote_priority"],
+            f"{where(i)}: priority {prio[i]} (p_max {p_max:g})")  # fmt: skip
+        i = at["vote_lifetime"]
+        add("vote_lifetime", n["vote_lifetime"], f"{where(i)}: lifetime_ns {life[i]}")
+        if n["vote_seq"]:
+            i = at["vote_seq"]
+            add("vote_seq", n["vote_seq"],
                 f"{where(i)}: seq {int(seq[i])} after seq {int(seq[i - 1])}")  # fmt: skip
-        bad = arr < cast
-        add("vote_times", bad.sum(), f"{where(_first(bad))}: cast_ns {int(cast[_first(bad)])}")
+        i = at["vote_times"]
+        add("vote_times", n["vote_times"], f"{where(i)}: cast_ns {int(cast[i])}")
     o = log.outputs
     effectors = cfg.effectors
     out_e: set[str] = set() if names is None else set(names[2])
@@ -121,20 +156,24 @@ def check_log(
             or not (math.isfinite(lo) and math.isfinite(hi))
         ]  # fmt: skip
         if offside:
+            # the rows of the effectors found off their range (the others have none): one
+            # mask per such effector (a per-row lookup of each row's range by its name cost
+            # two string hashes a row)
             value = o["value"].to_numpy()
-            lo_col = o["effector"].replace_strict(
-                {e: sp.lo for e, sp in effectors.items()}, default=-math.inf,
-                return_dtype=pl.Float64,
-            ).to_numpy()  # fmt: skip
-            hi_col = o["effector"].replace_strict(
-                {e: sp.hi for e, sp in effectors.items()}, default=math.inf,
-                return_dtype=pl.Float64,
-            ).to_numpy()  # fmt: skip
-            bad = ~(np.isfinite(value) & (value >= lo_col) & (value <= hi_col))
+            eff = o["effector"]
+            bad = np.zeros(o.height, dtype=bool)
+            ranges = {}
+            for e in offside:
+                lo, hi = (effectors[e].lo, effectors[e].hi) if e in effectors else (
+                    -math.inf, math.inf)  # fmt: skip
+                ranges[e] = (lo, hi)
+                mine = (eff == e).to_numpy()
+                bad |= mine & ~(np.isfinite(value) & (value >= lo) & (value <= hi))
             i = _first(bad)
+            lo, hi = ranges.get(eff[i], (-math.inf, math.inf))
             add("output_value", bad.sum(),
-                f"output of {o['effector'][i]!r} at t_ns={o['t_ns'][i]}: value {value[i]} "
-                f"(range [{lo_col[i]:g}, {hi_col[i]:g}])")  # fmt: skip
+                f"output of {eff[i]!r} at t_ns={o['t_ns'][i]}: value {value[i]} "
+                f"(range [{lo:g}, {hi:g}])")  # fmt: skip
         if (per["n_live"] < 0).any():
             n_live = o["n_live"].to_numpy()
             bad = n_live < 0

@@ -22,6 +22,7 @@ import struct
 import sys
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, overload
@@ -306,8 +307,17 @@ class _Loader:
             return False
         if self.s.truncated:
             self.messages += sum(len(o) for o in batch.offsets.values())
+        nm = self.names
+        v0, o0 = self.vote_table.n, self.output_table.n
         self._votes(batch)
+        self.vote_table.names_ahead(
+            {"effector": nm["effector"], "behavior": nm["behavior"]}, VOTE_SCHEMA, v0
+        )
         self._outputs(batch)
+        self.output_table.names_ahead(
+            {"effector": nm["out_effector"], "winner": nm["winner"], "mode": nm["mode"]},
+            OUTPUT_SCHEMA, o0,
+        )  # fmt: skip
         for cid in self.other_ch:
             offs = batch.offsets.get(cid)
             if offs is None:
@@ -724,6 +734,28 @@ class _Table:
                                               name="bbs-touch", daemon=True)  # fmt: skip
             self._touching.start()
 
+        #: the name columns' string rows, batch by batch (:meth:`names_ahead`)
+        self.parts: dict[str, list[Future[pl.Series]]] = {}
+        self.ahead = 0  # rows they cover
+
+    def names_ahead(self, names: Mapping[str, _Names], schema: Mapping[str, Any], start: int
+                    ) -> None:  # fmt: skip
+        """Start building the strings of the name columns' rows ``start`` up to the last
+        one (a batch's, final) on a thread of their own. Why: the gathers from codes to
+        strings were 0.02 s of the benchmark log's load() at its end, when nothing else
+        runs; polars' gather releases the GIL, so here they overlap the next batches. The
+        codes of those rows are not written again; the names they point at are only added
+        to."""
+        if start != self.ahead or self.n == start:
+            return
+        rows = slice(start, self.n)
+        for name, nm in names.items():
+            lookup = pl.Series(name, nm.values, dtype=schema[name])
+            self.parts.setdefault(name, []).append(
+                _names_pool().submit(_gather, lookup, self.col(name, rows))
+            )
+        self.ahead = self.n
+
     def _ready(self) -> None:
         if self._touching is not None:
             self._touching.join()
@@ -838,6 +870,21 @@ class _Names:
         return c
 
 
+_NAMES_POOL: list[ThreadPoolExecutor] = []
+_NAMES_LOCK = threading.Lock()
+
+
+def _names_pool() -> ThreadPoolExecutor:
+    with _NAMES_LOCK:
+        if not _NAMES_POOL:
+            _NAMES_POOL.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="bbs-names"))
+        return _NAMES_POOL[0]
+
+
+def _gather(lookup: pl.Series, codes: np.ndarray) -> pl.Series:
+    return lookup.gather(pl.Series(codes, dtype=pl.UInt32))
+
+
 def _frame(
     table: _Table, schema: dict[str, Any], names: Mapping[str, _Names]
 ) -> pl.DataFrame:
@@ -846,7 +893,10 @@ def _frame(
     cols: dict[str, pl.Series] = {}
     for name, dtype in schema.items():
         arr = table.col(name, slice(0, table.n))
-        if name in names:
+        if name in names and table.ahead == table.n and table.parts.get(name):
+            parts = [f.result() for f in table.parts.pop(name)]
+            cols[name] = (parts[0] if len(parts) == 1 else pl.concat(parts)).alias(name)
+        elif name in names:
             lookup = pl.Series(name, names[name].values, dtype=dtype)
             cols[name] = lookup.gather(pl.Series(arr, dtype=pl.UInt32)).alias(name)
         elif dtype == pl.Float64:

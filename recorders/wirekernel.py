@@ -577,6 +577,9 @@ def warm_up() -> None:
             u32 = np.zeros(0, dtype=np.uint32)
             no = np.zeros(0, dtype=np.bool_)
             finish_rows(z, z, u32, z, u32, no, no, z, z, z, z, no)
+            from bbs_replay import checkkernel  # check_log's, at the end of a big load()
+
+            checkkernel.warm_up()
             decode_rows(u8, 0, z, z, z, np.zeros((1, 1, 3), np.int64),
                         np.zeros((1, 64), np.int64), np.zeros(1, np.int64),
                         np.zeros(1, np.int64), np.zeros((1, 1, 2), np.int64),

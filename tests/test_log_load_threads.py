@@ -322,3 +322,31 @@ def test_decompressing_into_the_batch_accepts_no_more_than_the_plain_loop() -> N
             accepted += 1
             assert n == size and plain is not None and bytes(slot) == plain
     assert accepted == 2  # the whole frame, with and without its size in the header
+
+
+def test_name_columns_built_batch_by_batch_are_the_ones_built_at_the_end(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every chunk its own batch, so each name column is built in parts on the names
+    thread (names first seen in later batches included): the frames are the ones built at
+    the end in one gather, for whole and damaged logs alike."""
+    from functools import partial
+
+    from recorders import reader
+
+    paths = [SYNTHETIC, GOLDEN, *damaged(tmp_path)]
+    monkeypatch.setattr(reader, "iter_batches", partial(mcapscan.iter_batches, batch_bytes=1))
+    monkeypatch.setattr(reader._Table, "names_ahead", lambda *a: None)
+    at_end = [outcome(p) for p in paths]
+    monkeypatch.undo()
+    monkeypatch.setattr(reader, "iter_batches", partial(mcapscan.iter_batches, batch_bytes=1))
+    parts: list[int] = []
+    real = reader._frame
+
+    def frame(table: Any, *args: Any) -> Any:
+        parts.append(max((len(p) for p in table.parts.values()), default=0))
+        return real(table, *args)
+
+    monkeypatch.setattr(reader, "_frame", frame)
+    assert [outcome(p) for p in paths] == at_end
+    assert max(parts) >= 3  # in parts, on the names thread
