@@ -699,12 +699,15 @@ def _index_entries(s: Scan, offset: int) -> tuple[int, np.ndarray]:
 
 
 def iter_batches(
-    s: Scan, channels: set[int] | None = None, batch_bytes: int = 16 << 20, *,
+    s: Scan, channels: set[int] | None = None, batch_bytes: int = 8 << 20, *,
     reuse: bool = False,
 ) -> Iterator[Batch]:  # fmt: skip
     """Chunks decompressed in batches of about ``batch_bytes``; ``channels`` limits which
     channels' offsets are gathered (None: all). While the caller reads a batch, the next
     one is being decompressed by the worker threads (so two batches' buffers at most).
+    Why 8 MB: against 16 MB, as fast on the benchmark log (0.273-0.283 s either way) and
+    16 MB less at ``load()``'s peak, which with the names built batch by batch came during
+    the loop (two buffers beside the strings so far), 3.3x the frames before, 3.0x now.
 
     ``reuse``: the caller keeps nothing of a batch (no view of its buffer) once it asks for
     the next one, so batch ``k + 2`` is decompressed into batch ``k``'s buffer. Why: fresh
@@ -726,6 +729,8 @@ def iter_batches(
         # batch k - 1's buffer: the caller let it go when it asked for batch k
         pending = (_start(s, groups[k + 1], pool, (k + 1) % 2, channels)
                    if k + 1 < len(groups) else None)  # fmt: skip
+        if pending is None and pool is not None:
+            pool[(k + 1) % 2] = np.zeros(0, np.uint8)  # the last batch: the other goes
         yield _batch(s, group, channels, current)
     if s.loose:
         yield _loose_batch(s, channels)

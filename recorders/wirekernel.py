@@ -351,7 +351,7 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
 # decompression, waits. Rows are independent (a record's checks and fields are its own; the
 # layouts remembered are only a shortcut, each call learns its own), so the halves of a
 # batch are decoded at once into disjoint rows of the same blocks and give the same bytes.
-_SPLIT_ROWS = 65_536  # fewer rows: one call (the hand-off would cost more than it saves)
+_SPLIT_ROWS = 16_384  # fewer rows: one call (the hand-off would cost more than it saves)
 _SIDE: list[ThreadPoolExecutor] = []
 _SIDE_LOCK = threading.Lock()
 
