@@ -719,17 +719,18 @@ class _Table:
             self.codes = {k: np.empty(0, dtype=np.uint32) for k in names}
         self.n = 0
         # Why: the columns' first touch (a page fault per 4 KB, 0.03-0.04 s for the
-        # benchmark log's 64 MB) was in the compiled decode, after numba's start-up; while
-        # that start-up runs (a cold load()), a thread of its own touches them (numpy's fill
-        # releases the GIL). Not a chunk worker's: there it held up the first batch. Not
-        # when numba is started: the decode comes at once, and touching them first only
-        # competes with it. At most _PREFAULT bytes: a summary's count is only a hint.
+        # benchmark log's 64 MB) was in the compiled decode; a thread of its own touches
+        # them (madvise or numpy's fill, which release the GIL) while numba starts (a cold
+        # load()) or while the first batch is decompressed (the decode waits for it: about
+        # 0.01 s less CPU in all, measured with numba started). Not a chunk worker's: there
+        # it held up the first batch. At most _PREFAULT bytes: a summary's count is only a
+        # hint.
         rows = min(capacity, _PREFAULT // max(1, 8 * len(numeric) + 4 * len(names)))
         whole = rows == capacity  # (then each array at once)
         parts = ([self.block, *self.codes.values()] if whole else
                  [row[:rows] for row in self.block] + [c[:rows] for c in self.codes.values()])
         self._touching: threading.Thread | None = None
-        if rows and wirekernel.starting():
+        if rows:
             self._touching = threading.Thread(target=_touch, args=(parts,),
                                               name="bbs-touch", daemon=True)  # fmt: skip
             self._touching.start()

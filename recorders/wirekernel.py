@@ -548,11 +548,6 @@ def finish_rows(cid, lut_a, out_a, lut_b, out_b, used_a, used_b, own, rec, own2,
 _warm: list[object] = []
 
 
-def starting() -> bool:
-    """Whether :func:`warm_up`'s thread is still loading the kernels."""
-    return bool(_warm) and getattr(_warm[0], "is_alive", lambda: False)()
-
-
 def warm_up() -> None:
     """Load both kernels (numba's start-up and the cached code: about 0.1-0.2 s, once per
     process) on a thread of their own, so that it overlaps the scan of the file and the
