@@ -332,10 +332,10 @@ class _Loader:
         order."""
         if batch.order is not None:  # known: this kind's rows of it
             all_off, all_cid = batch.order
-            lut = np.zeros(max(max(chans, default=0), int(all_cid.max(initial=0))) + 1, bool)
-            lut[list(chans)] = True
-            mine = lut[all_cid]
-            return all_off[mine], all_cid[mine]
+            want = np.zeros(max(chans, default=0) + 1, dtype=bool)
+            want[list(chans)] = True
+            picked: tuple[np.ndarray, np.ndarray] = wirekernel.pick_rows(all_off, all_cid, want)
+            return picked
         offs, cids = [], []
         for c in chans:
             o = batch.offsets.get(c)
@@ -595,7 +595,8 @@ class _Loader:
             self.used["output_effector"].add(int(eff_names[i]))
             winner[i] = wn.code(msg.winner or None)
         mn = self.names["mode"]
-        chans = np.unique(cid).tolist()
+        # the channels of these rows (as np.unique(cid) finds them, without its sort)
+        chans = sorted(c for c in self.out_ch if (o := batch.offsets.get(c)) is not None and o.size)
         if not (all(self.mode_names(c) == MODE_NAMES for c in chans) and not (
             (mode < 0).any() or (mode >= _MODE_COUNT).any()
         )):  # fmt: skip

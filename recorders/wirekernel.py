@@ -503,6 +503,29 @@ def index_rows(data, p_ioff, p_cid, p_slot, p_base, chunk_pairs, nslot, n_buf):
 
 
 @njit(cache=True, nogil=True)
+def pick_rows(all_off, all_cid, want):
+    """The entries (record offset, channel) of the channels ``want`` marks, in their order:
+    one pass (it was a mask, a lookup and two masked copies per batch and kind)."""
+    m = all_off.shape[0]
+    top = want.shape[0]
+    n = 0
+    for i in range(m):
+        c = all_cid[i]
+        if c < top and want[c]:
+            n += 1
+    off = np.empty(n, dtype=np.int64)
+    cid = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(m):
+        c = all_cid[i]
+        if c < top and want[c]:
+            off[k] = all_off[i]
+            cid[k] = c
+            k += 1
+    return off, cid
+
+
+@njit(cache=True, nogil=True)
 def finish_rows(cid, lut_a, out_a, lut_b, out_b, used_a, used_b, own, rec, own2, rec2, bad):
     """The rest of a decoded batch, in one pass over its rows (it was eight numpy passes
     and gathers, 0.05 s of the benchmark log's load()): each name column's code from the
@@ -571,7 +594,8 @@ def warm_up() -> None:
             index_rows(ro, z, z, z, z, np.zeros(1, np.int64), 0, 0)
             u32 = np.zeros(0, dtype=np.uint32)
             no = np.zeros(0, dtype=np.bool_)
-            finish_rows(z, z, u32, z, u32, no, no, z, z, z, z, no)
+            finish_rows(z, u32, u32, u32, u32, no, no, z, z, z, z, no)
+            pick_rows(z, z, np.zeros(1, dtype=np.bool_))
             from bbs_replay import checkkernel  # check_log's, at the end of a big load()
 
             checkkernel.warm_up()

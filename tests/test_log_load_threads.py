@@ -77,8 +77,10 @@ assert not wirekernel._warm  # a fresh process: the kernels start in load()
 print(json.dumps(outcome(Path(sys.argv[1]))))
 t = wirekernel._warm[0]
 t.join(60)
-print(json.dumps([len(wirekernel.index_rows.signatures), len(wirekernel.decode_rows.signatures),
-                  t.is_alive()]))
+from bbs_replay import checkkernel
+kernels = [wirekernel.index_rows, wirekernel.decode_rows, wirekernel.finish_rows,
+           wirekernel.pick_rows, checkkernel.vote_checks]
+print(json.dumps([[len(k.signatures) for k in kernels], t.is_alive()]))
 """
 
 
@@ -95,12 +97,12 @@ def test_damage_found_while_the_kernels_start_is_reported_the_same(tmp_path: Pat
         got = json.loads(lines[0])
         assert got == outcome(path), path.name
         assert ("error" in got) == (path.name == "magic.mcap")
-        n_index, n_decode, alive = json.loads(lines[1])
+        overloads, alive = json.loads(lines[1])
         assert not alive
         if path.name == "whole.mcap":
             # the warm-up loads the overloads load() calls (read-only flags included), no
             # other: a second one would be loaded at the first real call, on its thread
-            assert (n_index, n_decode) == (1, 1)
+            assert overloads == [1, 1, 1, 1, 1]
 
 
 def test_a_warm_up_that_fails_changes_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
