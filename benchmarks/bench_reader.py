@@ -16,7 +16,9 @@
    -C DIR``) the baseline alternately, R rounds: the medians of the load time, messages/s and
    peak memory (RSS above the imports, against the bytes of the frames returned, target <=
    3x), and the ratio to one ``iter_decoded_messages`` pass over the same file in the same
-   run (target >= 40x), and each figure's ratio to the baseline's.
+   run (target >= 40x), and each figure's ratio to the baseline's; the same again in fresh
+   processes where numba's start-up (about 0.17 s, once per process: ``bbs replay`` and
+   ``bbs report`` need it for their replay kernels anyway) was done before the timer.
 4. ``--commands LOG [--baseline DIR]``: the peak RSS of ``load()``, ``bbs replay`` and ``bbs
    report`` on LOG (a boat log, e.g. ``bbs record --duration 600``), each a fresh process,
    median of ``--rounds``; targets: replay and report <= 1.5x load()'s peak.
@@ -208,13 +210,14 @@ def _sides(baseline: Path | None) -> dict[str, Path]:
 
 def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
     sides = _sides(baseline)
-    ready = "this tree, numba started"
-    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in [*sides, ready]}
+    ready = {f"{name}, numba started": root for name, root in sides.items()}
+    runs: dict[str, list[dict[str, Any]]] = {k: [] for k in [*sides, *ready]}
     for _ in range(n_rounds):
         for name, root in sides.items():
             runs[name].append(_child(root, ["--cold-load", str(path)]))
-        runs[ready].append(_child(sides["this tree"], ["--cold-load", str(path), "--ready"]))
-    sides = {**sides, ready: sides["this tree"]}
+            runs[f"{name}, numba started"].append(
+                _child(root, ["--cold-load", str(path), "--ready"]))
+    sides = {**sides, **ready}
     t_mcap = time_mcap(path)
     med: dict[str, dict[str, float]] = {}
     for name, rs in runs.items():
@@ -236,9 +239,11 @@ def rounds(path: Path, n_rounds: int, baseline: Path | None) -> None:
     print(f"mcap iter_decoded_messages, same file, same run: {t_mcap:.2f} s "
           f"({runs['this tree'][0]['n'] / t_mcap / 1e3:.0f}k msg/s)")  # fmt: skip
     if baseline is not None:
-        b, h = med["baseline"], med["this tree"]
-        print(f"ratio to the baseline: load() {b['s'] / h['s']:.2f}x faster, peak memory "
-              f"{h['peak_mb'] / b['peak_mb']:.2f}x")  # fmt: skip
+        for what in ("", ", numba started"):
+            b, h = med["baseline" + what], med["this tree" + what]
+            print(f"ratio to the baseline{what}: load() {b['s'] / h['s']:.2f}x faster (CPU "
+                  f"{b['cpu_s'] / h['cpu_s']:.2f}x less), peak memory "
+                  f"{h['peak_mb'] / b['peak_mb']:.2f}x")  # fmt: skip
 
 
 def command_peak(kind: str, log: str) -> dict[str, Any]:
