@@ -26,6 +26,25 @@ def disagreement(table: SlotTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     weighted standard deviation of their values (weights: their priorities; equal weights
     when all are zero) and their range (max - min)."""
     live, pri, val = table.live, table.priority, table.value
+    if live.shape[1] >= 2 and all(a.flags.c_contiguous for a in (live, pri, val)):
+        # one compiled pass instead of a dozen (behaviors x ticks) temporaries; the same
+        # sums in the same order as numpy's for C-ordered tables of two ticks or more
+        # (report_kernels.py)
+        from . import report_kernels
+
+        n_t = live.shape[1]
+        conflict, std_k, rng_k = np.empty(n_t, bool), np.empty(n_t), np.empty(n_t)
+        report_kernels.disagreement(live, pri, val, conflict, std_k, rng_k)
+        return conflict, std_k, rng_k
+    return disagreement_numpy(live, pri, val)
+
+
+def disagreement_numpy(
+    live: np.ndarray, pri: np.ndarray, val: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`disagreement`'s definition in numpy (the form the compiled pass replaces; with
+    fewer than two ticks numpy's sums over the behaviors may go pairwise, so it is used
+    then)."""
     pos = live & (pri > 0.0)
     counted = np.where(pos.any(axis=0), pos, live)
     n = counted.sum(axis=0)
@@ -72,6 +91,17 @@ def effector_stats(
 def leaders(weight: np.ndarray) -> np.ndarray:
     """Per tick, the row of the behavior with the largest weight (the first in name order on
     ties; the override winner in an override), or -1 at idle ticks."""
+    if weight.shape[0] == 0:
+        return np.full(weight.shape[1], -1, dtype=np.int64)
+    from . import report_kernels  # one compiled pass, no argmax and max passes
+
+    out = np.empty(weight.shape[1], dtype=np.int64)
+    report_kernels.leaders(weight, out)
+    return out
+
+
+def leaders_numpy(weight: np.ndarray) -> np.ndarray:
+    """:func:`leaders` in numpy (the form the compiled pass replaces, for the tests)."""
     if weight.shape[0] == 0:
         return np.full(weight.shape[1], -1, dtype=np.int64)
     top = weight.argmax(axis=0)

@@ -29,7 +29,7 @@ from bbs_replay.replay import Prepared
 from bbs_replay.runlog import RunLog
 
 from .influence import Window, columns, map_effectors, vote_stats
-from .ticks import TickWeights, tick_weights
+from .ticks import TickWeights, resolve, tick_weights
 
 POLICIES = ("consume_once", "weighted_accumulate", "weighted")
 ROW_KEYS = ("effector", "behavior", "policy", "rate_hz", "effector_rate_hz", "vote_rate_hz",
@@ -78,22 +78,24 @@ def seed_claim(
         per: dict[str, dict[str, dict[str, float | None]]] = {}
         idle: dict[str, float] = {}
         for pol in POLICIES:
-            tw = known.get((eff, pol)) or tick_weights(
-                prep_w if pol == "weighted" else prep, eff, pol, outputs=False
-            )
-            sel = window.mask(tw.ticks)
-            n = max(int(np.count_nonzero(sel)), 1)
-            cols = columns(sel)
-            npres = np.count_nonzero(tw.live[:, cols], axis=1)
+            p = prep_w if pol == "weighted" else prep
+            tw = known.get((eff, pol))
+            if tw is None and every_totals_apply(p, eff, pol):
+                behaviors, sel, npres, share_sum, cnt, n_idle = every_totals(p, eff, pol,
+                                                                             window)
+                n = max(int(np.count_nonzero(sel)), 1)
+                share = share_sum / n
+                idle[pol] = n_idle / int(np.count_nonzero(sel)) if sel.any() else 0.0
+            else:
+                tw = tw or tick_weights(p, eff, pol, outputs=False)
+                behaviors, sel = tw.behaviors, window.mask(tw.ticks)
+                npres, share, cnt, idle[pol] = _totals(tw, sel)
+                n = max(int(np.count_nonzero(sel)), 1)
             pres = npres / n
-            share = tw.weight[:, cols].sum(axis=1) / n
-            count = tw.count[:, cols]
-            cnt = count.sum(axis=1)
-            idle[pol] = float((count.sum(axis=0) == 0).mean()) if sel.any() else 0.0
             per[pol] = {
                 b: {"presence": float(pres[j]), "weight_share": float(share[j]),
                     "votes_per_tick": float(cnt[j] / npres[j]) if npres[j] else None}
-                for j, b in enumerate(tw.behaviors)
+                for j, b in enumerate(behaviors)
             }  # fmt: skip
         return per, idle
 
@@ -137,6 +139,62 @@ def seed_claim(
             })  # fmt: skip
         findings += _findings(eff, eff_rate, slow, voted, per, idle, rates, stats)
     return {"rows": rows, "summary": summary, "findings": findings}
+
+
+def _totals(tw: TickWeights, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                     float]:  # fmt: skip
+    """Per behavior over the ticks ``sel``: ticks with a live vote, mean weight share, live
+    votes counted; and the fraction of idle ticks."""
+    n = max(int(np.count_nonzero(sel)), 1)
+    cols = columns(sel)
+    npres = np.count_nonzero(tw.live[:, cols], axis=1)
+    share = tw.weight[:, cols].sum(axis=1) / n
+    count = tw.count[:, cols]
+    cnt = count.sum(axis=1)
+    idle = float((count.sum(axis=0) == 0).mean()) if sel.any() else 0.0
+    return npres, share, cnt, idle
+
+
+def every_totals_apply(prep: Prepared, effector: str, policy: str) -> bool:
+    """Whether :func:`every_totals` serves ``policy`` on ``effector``: Equation 1 with a
+    batch form over a live set without supersede, and two behaviors or more (with one,
+    numpy sums the weight row pairwise, not in tick order)."""
+    pol = resolve(policy)
+    return (pol.attributes.equation1 and pol.batch is not None
+            and not pol.uses_supersede(prep.supersede)
+            and len(prep.groups[effector]) >= 2)  # fmt: skip
+
+
+def every_totals(
+    prep: Prepared, effector: str, policy: str, window: Window
+) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """What :func:`_totals` takes from :func:`~analyzers.ticks.tick_weights` under a live
+    set without supersede, from one compiled walk over the votes: the behaviors, the window's
+    tick mask, per behavior the ticks with a live vote, the sum of its weight shares and its
+    live votes counted, and the idle ticks in the window.
+
+    Why a hand-written fast path: the seed claim's two policies without supersede built a
+    live table (about 30 live rows per tick) and five (behaviors x ticks) matrices, only to
+    sum them; that was about a fifth of ``build_report``. The kernel
+    (``report_kernels.equation1_every_totals``) walks the votes as ``kernels.live_every``
+    does and takes each tick's shares as ``kernels.equation1_shares`` does, adding them in
+    tick order from +0.0 as numpy sums the F-ordered weight rows."""
+    from .report_kernels import equation1_every_totals
+
+    pol = resolve(policy)
+    v = prep.own_votes(effector)
+    behaviors = prep.behaviors_of(effector)
+    ticks = np.ascontiguousarray(prep.ticks[effector], dtype=np.int64)
+    sel = window.mask(ticks)
+    nb = len(behaviors)
+    npres, cnt = np.zeros(nb, dtype=np.int64), np.zeros(nb, dtype=np.int64)
+    share = np.zeros(nb)
+    n_idle = equation1_every_totals(
+        ticks, np.arange(len(v), dtype=np.int64), np.ascontiguousarray(v.arrival_ns),
+        np.ascontiguousarray(v.lifetime_ns), np.ascontiguousarray(v.behavior),
+        np.ascontiguousarray(v.priority), float(prep.p_max), pol.live_rule == "consume_once",
+        sel, npres, share, cnt)  # fmt: skip
+    return behaviors, sel, npres, share, cnt, int(n_idle)
 
 
 def _findings(

@@ -1,0 +1,131 @@
+"""The report's compiled passes (``analyzers/report_kernels.py``) against the numpy forms
+they replace, bit for bit: the disagreement statistics, the leaders, and the seed claim's
+totals without supersede (against the live table and its shares' matrices)."""
+
+from __future__ import annotations
+
+import numpy as np
+from conftest import Fixed
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from test_replay_exact import agents, run_log
+
+from analyzers.effector_stats import disagreement, disagreement_numpy, leaders, leaders_numpy
+from analyzers.influence import Window, log_window
+from analyzers.seed_claim import _totals, every_totals, every_totals_apply
+from analyzers.ticks import tick_weights
+from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
+from bbs_replay.policies.batch import SlotTable
+from bbs_replay.replay import prepare
+from bbs_replay.runlog import RunLog, from_memory
+
+VALUES = [0.0, -0.0, 1.0, -2.0, 0.5, 3.0, 1e16, -1e16, 1e-300, np.inf, -np.inf, np.nan]
+PRIOS = [0.0, -0.0, 1.0, 2.5, 7.0, 50.0, 1e-300, np.nan]
+
+
+def bits(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a).tobytes()
+
+
+@st.composite
+def tables(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    nb = draw(st.integers(1, 9))
+    n = draw(st.integers(2, 40))
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    live = rng.random((nb, n)) < draw(st.sampled_from([0.2, 0.6, 1.0]))
+    pri = rng.choice(PRIOS, size=(nb, n)) * (rng.random((nb, n)) < 0.9)
+    val = rng.choice(VALUES, size=(nb, n))
+    if draw(st.booleans()):  # plain values besides the special ones
+        val = np.where(rng.random((nb, n)) < 0.5, rng.uniform(-3, 3, (nb, n)), val)
+        pri = np.where(rng.random((nb, n)) < 0.5, rng.uniform(0, 5, (nb, n)), pri)
+    return live, pri, val
+
+
+@settings(max_examples=300, deadline=None)
+@given(tables())
+def test_disagreement_kernel_is_the_numpy_form(t: tuple[np.ndarray, ...]) -> None:
+    live, pri, val = t
+    nb, n = live.shape
+    table = SlotTable("e", [f"b{j}" for j in range(nb)], np.arange(n), val, pri,
+                      np.zeros((nb, n), np.int64), live, np.zeros((nb, n), np.int64),
+                      np.zeros(0, np.int64))  # fmt: skip
+    with np.errstate(invalid="ignore", over="ignore"):
+        want = disagreement_numpy(live, pri, val)
+        got = disagreement(table)
+    for w, g in zip(want, got, strict=True):
+        assert w.dtype == g.dtype and bits(w) == bits(g)
+
+
+@settings(max_examples=300, deadline=None)
+@given(tables(), st.booleans())
+def test_leaders_kernel_is_the_numpy_form(t: tuple[np.ndarray, ...], fortran: bool) -> None:
+    _, pri, val = t
+    w = np.abs(np.where(np.isnan(val), val, pri))  # ties, zeros, NaN
+    w = np.asfortranarray(w) if fortran else w
+    assert bits(leaders(w)) == bits(leaders_numpy(w))
+
+
+def test_leaders_of_no_behavior() -> None:
+    assert leaders(np.zeros((0, 3))).tolist() == [-1, -1, -1]
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(agents(), st.sampled_from(["consume_once", "weighted_accumulate"]),
+       st.sampled_from([None, (0.2, 0.7), (0.5, 1.0), (0.0, 0.01)]))  # fmt: skip
+def test_every_totals_are_the_tables_sums(
+    a: tuple[Agent, int], policy: str, frac: tuple[float, float] | None
+) -> None:
+    log = run_log(*a)
+    prep = prepare(log)
+    whole = log_window(log)
+    window = whole
+    if frac is not None:
+        span = whole.end_ns - whole.start_ns
+        window = Window(whole.start_ns + int(frac[0] * span),
+                        whole.start_ns + max(1, int(frac[1] * span)))  # fmt: skip
+    for eff in prep.specs:
+        tw = tick_weights(prep, eff, policy, outputs=False)
+        sel = window.mask(tw.ticks)
+        npres, share, cnt, idle = _totals(tw, sel)
+        if not every_totals_apply(prep, eff, policy):
+            assert len(tw.behaviors) < 2
+            continue
+        behaviors, sel_k, npres_k, share_sum, cnt_k, n_idle = every_totals(prep, eff, policy,
+                                                                           window)
+        n = max(int(np.count_nonzero(sel)), 1)
+        assert behaviors == tw.behaviors and bits(sel_k) == bits(sel)
+        assert npres_k.tolist() == npres.tolist() and cnt_k.tolist() == cnt.tolist()
+        assert bits(share_sum / n) == bits(share)
+        assert (n_idle / int(np.count_nonzero(sel)) if sel.any() else 0.0) == idle
+
+
+def _aligned() -> RunLog:
+    """Votes whose lifetimes end exactly at ticks (10 Hz effector, no jitter), a fast voter
+    (several live votes of one behavior), zero and p_max priorities."""
+    agent = Agent(p_max=50.0)
+    agent.add(
+        Fixed("a", hz(10), [Ballot("out", 1.0, 2.0, millis(200))]),
+        Fixed("b", hz(40), [Ballot("out", -0.5, 1.0, millis(100))]),
+        Fixed("c", hz(5), [Ballot("out", 3.0, 0.0, millis(300))]),
+        Fixed("d", hz(2), [Ballot("out", 0.0, 50.0, millis(100))]),
+        Effector("out", hz(10), lo=-10, hi=10, idle=Idle.fixed(0.0)),
+    )
+    sink = MemorySink()
+    agent.run(seconds(5), seed=0, sinks=[sink])
+    return from_memory(sink)
+
+
+def test_every_totals_with_lifetimes_ending_at_ticks() -> None:
+    log = _aligned()
+    prep = prepare(log)
+    window = log_window(log)
+    for policy in ("consume_once", "weighted_accumulate"):
+        tw = tick_weights(prep, "out", policy, outputs=False)
+        sel = window.mask(tw.ticks)
+        npres, share, cnt, idle = _totals(tw, sel)
+        assert every_totals_apply(prep, "out", policy)
+        _, _, npres_k, share_sum, cnt_k, n_idle = every_totals(prep, "out", policy, window)
+        assert npres_k.tolist() == npres.tolist() and cnt_k.tolist() == cnt.tolist()
+        assert bits(share_sum / max(int(sel.sum()), 1)) == bits(share)
+        assert n_idle / int(sel.sum()) == idle
