@@ -169,6 +169,44 @@ def _mean(x: np.ndarray) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class TickTotals:
+    """Per behavior row of a :class:`TickWeights` over the ticks of a window: ticks live,
+    votes counted, the sum of its weights, override and suppressed ticks; and the window's
+    ticks, and those of them where no vote was counted."""
+
+    ticks: int
+    live: np.ndarray
+    counted: np.ndarray
+    weight_sum: np.ndarray
+    override: np.ndarray
+    suppressed: np.ndarray
+    idle: int
+
+
+def tick_totals(tw: TickWeights, sel: np.ndarray) -> TickTotals | None:
+    """:class:`TickTotals` of ``tw`` over the ticks ``sel``, in one compiled pass; None when
+    the sum of the weights would not have numpy's bits (fewer than two behaviors, or a
+    weight table not F-ordered: numpy then sums a row pairwise, not in tick order).
+
+    Why a hand-written fast path: the report's means and the seed claim's totals were ten
+    numpy reductions over strided (behaviors x ticks) tables, four of them after a cast or a
+    fancy-index copy (``report_kernels.tick_totals``; the counts are integers, exact in any
+    order, and the weights are added in numpy's order)."""
+    nb = len(tw.behaviors)
+    if nb < 2 or not tw.weight.flags.f_contiguous or tw.weight.dtype != np.float64:
+        return None
+    from .report_kernels import tick_totals as kernel
+
+    npres, cnt = np.zeros(nb, dtype=np.int64), np.zeros(nb, dtype=np.int64)
+    nover, nsupp = np.zeros(nb, dtype=np.int64), np.zeros(nb, dtype=np.int64)
+    wsum = np.zeros(nb)
+    idle = kernel(tw.live, tw.count, tw.weight, tw.override, tw.suppressed,
+                  np.ascontiguousarray(sel, dtype=bool), npres, cnt, wsum, nover,
+                  nsupp)  # fmt: skip
+    return TickTotals(int(np.count_nonzero(sel)), npres, cnt, wsum, nover, nsupp, int(idle))
+
+
 def rows_for(
     ei: EffectorInfluence, log: RunLog, window: Window, votes: pl.DataFrame | None = None
 ) -> list[dict[str, Any]]:
@@ -177,13 +215,19 @@ def rows_for(
     sel = window.mask(tw.ticks)
     n_sel = int(sel.sum())
     cols = columns(sel)
-    presence = _mean(tw.live[:, cols].astype(np.float64))
-    weight = _mean(tw.weight[:, cols])
-    override = _mean(tw.override[:, cols].astype(np.float64))
-    supp = _mean(tw.suppressed[:, cols].astype(np.float64))
+    tot = tick_totals(tw, sel) if n_sel else None
+    if tot is not None:  # the means below, from one pass (the same bits)
+        presence, weight = tot.live / n_sel, tot.weight_sum / n_sel
+        override, supp = tot.override / n_sel, tot.suppressed / n_sel
+        counted, present = tot.counted, tot.live
+    else:
+        presence = _mean(tw.live[:, cols].astype(np.float64))
+        weight = _mean(tw.weight[:, cols])
+        override = _mean(tw.override[:, cols].astype(np.float64))
+        supp = _mean(tw.suppressed[:, cols].astype(np.float64))
+        counted = tw.count[:, cols].sum(axis=1)
+        present = tw.live[:, cols].sum(axis=1)
     loo = _mean(ei.loo[:, cols])
-    counted = tw.count[:, cols].sum(axis=1)
-    present = tw.live[:, cols].sum(axis=1)
     phi_mean = _mean(ei.phi[:, cols]) if ei.phi is not None else None
     phi_abs = _mean(np.abs(ei.phi[:, cols])) if ei.phi is not None else None
     stats = vote_stats(log, tw.effector, window, votes)

@@ -185,3 +185,28 @@ def equation1_every_totals(  # type: ignore[no-untyped-def]
                 w = cnt[j] / tot
             share[j] += w
     return idle
+
+
+@njit(cache=True, nogil=True)
+def tick_totals(  # type: ignore[no-untyped-def]
+    live, count, weight, override, suppressed, insel, npres, cnt, wsum, nover, nsupp
+):
+    """Per behavior row over the ticks where ``insel``: ticks live, votes counted, the sum
+    of the weights in tick order (from +0.0, as numpy sums an F-ordered weight row),
+    override and suppressed ticks. Returns the selected ticks where no vote was counted."""
+    nb, n = live.shape
+    idle = 0
+    for i in range(n):
+        if not insel[i]:
+            continue
+        tot = 0
+        for j in range(nb):
+            npres[j] += 1 if live[j, i] else 0
+            c = count[j, i]
+            cnt[j] += c
+            tot += c
+            wsum[j] += weight[j, i]
+            nover[j] += 1 if override[j, i] else 0
+            nsupp[j] += 1 if suppressed[j, i] else 0
+        idle += 1 if tot == 0 else 0
+    return idle

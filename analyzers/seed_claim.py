@@ -28,7 +28,7 @@ import numpy as np
 from bbs_replay.replay import Prepared
 from bbs_replay.runlog import RunLog
 
-from .influence import Window, columns, map_effectors, vote_stats
+from .influence import Window, columns, map_effectors, tick_totals, vote_stats
 from .ticks import TickWeights, resolve, tick_weights
 
 POLICIES = ("consume_once", "weighted_accumulate", "weighted")
@@ -146,6 +146,10 @@ def _totals(tw: TickWeights, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, n
     """Per behavior over the ticks ``sel``: ticks with a live vote, mean weight share, live
     votes counted; and the fraction of idle ticks."""
     n = max(int(np.count_nonzero(sel)), 1)
+    tot = tick_totals(tw, sel)
+    if tot is not None:  # one compiled pass, the same bits
+        idle = tot.idle / tot.ticks if tot.ticks else 0.0
+        return tot.live, tot.weight_sum / n, tot.counted, idle
     cols = columns(sel)
     npres = np.count_nonzero(tw.live[:, cols], axis=1)
     share = tw.weight[:, cols].sum(axis=1) / n

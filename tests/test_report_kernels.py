@@ -11,12 +11,13 @@ from hypothesis import strategies as st
 from test_replay_exact import agents, run_log
 
 from analyzers.effector_stats import disagreement, disagreement_numpy, leaders, leaders_numpy
-from analyzers.influence import Window, log_window
+from analyzers.influence import Window, _mean, columns, log_window, tick_totals
 from analyzers.seed_claim import _totals, every_totals, every_totals_apply
-from analyzers.ticks import tick_weights
+from analyzers.ticks import TickWeights, tick_weights
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.policies.batch import SlotTable
 from bbs_replay.replay import prepare
+from bbs_replay.replay.prepare import slot_table
 from bbs_replay.runlog import RunLog, from_memory
 
 VALUES = [0.0, -0.0, 1.0, -2.0, 0.5, 3.0, 1e16, -1e16, 1e-300, np.inf, -np.inf, np.nan]
@@ -129,3 +130,78 @@ def test_every_totals_with_lifetimes_ending_at_ticks() -> None:
         assert npres_k.tolist() == npres.tolist() and cnt_k.tolist() == cnt.tolist()
         assert bits(share_sum / max(int(sel.sum()), 1)) == bits(share)
         assert n_idle / int(sel.sum()) == idle
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
+@given(agents(), st.sampled_from(["weighted", "consume_once", "weighted_accumulate",
+                                  "priority_wta", "plain_mean"]),
+       st.sampled_from([None, (0.2, 0.7), (0.0, 0.01)]))  # fmt: skip
+def test_tick_totals_are_the_numpy_means(
+    a: tuple[Agent, int], policy: str, frac: tuple[float, float] | None
+) -> None:
+    log = run_log(*a)
+    prep = prepare(log)
+    whole = log_window(log)
+    window = whole
+    if frac is not None:
+        span = whole.end_ns - whole.start_ns
+        window = Window(whole.start_ns + int(frac[0] * span),
+                        whole.start_ns + max(1, int(frac[1] * span)))  # fmt: skip
+    for eff in prep.specs:
+        tw = tick_weights(prep, eff, policy)
+        sel = window.mask(tw.ticks)
+        tot = tick_totals(tw, sel)
+        if tot is None:
+            assert len(tw.behaviors) < 2 or not tw.weight.flags.f_contiguous
+            continue
+        n = int(sel.sum())
+        cols = columns(sel)
+        assert tot.ticks == n
+        if n:  # rows_for's means
+            assert bits(tot.live / n) == bits(_mean(tw.live[:, cols].astype(np.float64)))
+            assert bits(tot.weight_sum / n) == bits(_mean(tw.weight[:, cols]))
+            assert bits(tot.override / n) == bits(_mean(tw.override[:, cols].astype(float)))
+            assert bits(tot.suppressed / n) == bits(_mean(tw.suppressed[:, cols].astype(float)))
+        assert tot.counted.tolist() == tw.count[:, cols].sum(axis=1).tolist()
+        assert tot.live.tolist() == np.count_nonzero(tw.live[:, cols], axis=1).tolist()
+        # the seed claim's
+        assert bits(tot.weight_sum / max(n, 1)) == bits(tw.weight[:, cols].sum(axis=1) / max(n, 1))
+        idle = float((tw.count[:, cols].sum(axis=0) == 0).mean()) if sel.any() else 0.0
+        assert (tot.idle / n if n else 0.0) == idle
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 6), st.integers(1, 300), st.integers(0, 2**32 - 1), st.booleans(),
+       st.sampled_from([1.0, 0.5, 0.0]))  # fmt: skip
+def test_tick_totals_on_any_table(nb: int, n: int, seed: int, fortran: bool, frac: float) -> None:
+    """Synthetic tables (weights of any bits, either order): where :func:`tick_totals`
+    answers, its sums are numpy's; it declines where numpy's order is not the tick order."""
+    rng = np.random.default_rng(seed)
+    w = rng.choice([0.0, 1.0, 1e16, 1e-3, 0.1, 3.0], size=(n, nb)) * rng.random((n, nb))
+    weight = w.T if fortran else np.ascontiguousarray(w.T)
+    live = rng.random((nb, n)) < 0.7
+    count = rng.integers(0, 3, (nb, n)) * live
+    tw = TickWeights("e", "p", [f"b{j}" for j in range(nb)], np.arange(n), live, count, weight,
+                     rng.random((nb, n)) < 0.2, rng.random((nb, n)) < 0.2)  # fmt: skip
+    sel = rng.random(n) < frac if frac < 1.0 else np.ones(n, dtype=bool)
+    tot = tick_totals(tw, sel)
+    if tot is None:
+        return
+    cols = columns(sel)
+    assert bits(tot.weight_sum) == bits(tw.weight[:, cols].sum(axis=1))
+    assert tot.counted.tolist() == tw.count[:, cols].sum(axis=1).tolist()
+    assert tot.override.tolist() == tw.override[:, cols].sum(axis=1).tolist()
+    assert tot.suppressed.tolist() == tw.suppressed[:, cols].sum(axis=1).tolist()
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+@given(agents())
+def test_slot_table_from_the_kept_rows_is_the_sorted_groups(a: tuple[Agent, int]) -> None:
+    """``Prepared.slot_table`` passes the effector's rows it keeps instead of sorting the
+    groups' union again: the same table."""
+    prep = prepare(run_log(*a))
+    for eff in prep.specs:
+        got = prep.slot_table(eff)
+        want = slot_table(prep.arrays, prep.groups[eff], prep.ticks[eff], eff)
+        for name in ("value", "priority", "arrival", "live", "src", "seq_of_rows"):
+            assert bits(getattr(got, name)) == bits(getattr(want, name)), name

@@ -154,11 +154,13 @@ def names_and_codes(col: pl.Series, expected: Iterable[str]) -> tuple[list[str],
 
 
 def slot_table(
-    votes: VoteArrays, groups: Mapping[int, np.ndarray], ticks: np.ndarray, effector: str
+    votes: VoteArrays, groups: Mapping[int, np.ndarray], ticks: np.ndarray, effector: str,
+    rows: np.ndarray | None = None,
 ) -> SlotTable:
     """Each behavior's latest arrived vote at every tick, and whether it is live (one
     compiled pass over the ticks). ``groups`` maps behavior codes, in increasing (= name)
-    order, to their rows."""
+    order, to their rows; ``rows``, if given, are all of them in increasing order (as
+    :meth:`Prepared.rows_of` keeps them: no sort here)."""
     from ..policies import kernels
 
     n = len(ticks)
@@ -171,7 +173,8 @@ def slot_table(
     live = np.zeros((nb, n), dtype=bool)
     lut = np.zeros(max(1, len(votes.names)), dtype=np.int64)
     lut[list(groups)] = np.arange(nb)
-    sel = np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()]))
+    sel = (np.sort(np.concatenate([np.zeros(0, np.int64), *groups.values()])) if rows is None
+           else np.ascontiguousarray(rows, dtype=np.int64))  # fmt: skip
     kernels.slot_fill(np.ascontiguousarray(ticks, dtype=np.int64), sel, votes.arrival_ns,
                       votes.lifetime_ns, lut[votes.behavior], votes.value, votes.priority,
                       val, pri, arr, src, live)  # fmt: skip
@@ -212,7 +215,8 @@ class Prepared:
         return self.rows[effector]
 
     def slot_table(self, effector: str) -> SlotTable:
-        return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector)
+        return slot_table(self.arrays, self.groups[effector], self.ticks[effector], effector,
+                          self.rows_of(effector))  # fmt: skip
 
     def votes_of(self, effector: str) -> VoteArrays:
         """The effector's votes alone, in ``(arrival_ns, seq)`` order (a copy)."""
