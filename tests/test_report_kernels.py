@@ -17,7 +17,7 @@ from analyzers.ticks import TickWeights, tick_weights
 from bbs_replay import Agent, Ballot, Effector, Idle, MemorySink, hz, millis, seconds
 from bbs_replay.policies.batch import SlotTable
 from bbs_replay.replay import prepare
-from bbs_replay.replay.prepare import slot_table
+from bbs_replay.replay.prepare import COMPILED_ROWS, group_rows, group_rows_numpy, slot_table
 from bbs_replay.runlog import RunLog, from_memory
 
 VALUES = [0.0, -0.0, 1.0, -2.0, 0.5, 3.0, 1e16, -1e16, 1e-300, np.inf, -np.inf, np.nan]
@@ -205,3 +205,24 @@ def test_slot_table_from_the_kept_rows_is_the_sorted_groups(a: tuple[Agent, int]
         want = slot_table(prep.arrays, prep.groups[eff], prep.ticks[eff], eff)
         for name in ("value", "priority", "arrival", "live", "src", "seq_of_rows"):
             assert bits(getattr(got, name)) == bits(getattr(want, name)), name
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 40), st.integers(0, 2**32 - 1), st.integers(0, 3000),
+       st.booleans())  # fmt: skip
+def test_group_rows_compiled_is_the_stable_argsort(n_names: int, seed: int, extra: int,
+                                                   skewed: bool) -> None:  # fmt: skip
+    """From :data:`COMPILED_ROWS` rows ``group_rows`` is a compiled counting sort: the
+    same groups, in the same order, as numpy's stable argsort (and codes out of range go
+    numpy's way)."""
+    rng = np.random.default_rng(seed)
+    n = COMPILED_ROWS + extra
+    p = rng.dirichlet(np.full(n_names, 0.2 if skewed else 5.0))
+    codes = rng.choice(n_names, size=n, p=p).astype(np.int64)
+    got, want = group_rows(codes, n_names), group_rows_numpy(codes, n_names)
+    assert list(got) == list(want)
+    for c in want:
+        assert got[c].dtype == want[c].dtype and bits(got[c]) == bits(want[c])
+    wide = group_rows(codes, max(1, n_names - 1))  # the last code is out of range
+    assert {c: r.tolist() for c, r in wide.items()} == {
+        c: r.tolist() for c, r in group_rows_numpy(codes, max(1, n_names - 1)).items()}

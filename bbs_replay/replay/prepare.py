@@ -4,7 +4,9 @@ and behavior, with each effector's logged tick times. Every engine and analyzer 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from itertools import repeat
 from typing import Any
@@ -128,12 +130,34 @@ def codes_of(col: pl.Series, names: list[str]) -> np.ndarray:
     return col.cast(pl.Enum(names)).to_physical().to_numpy().astype(np.int64)
 
 
+#: from this many rows :func:`group_rows` runs compiled (``prepkernel.py``; numba's import
+#: and cache lookup are not worth it below)
+COMPILED_ROWS = 65_536
+
+
 def group_rows(codes: np.ndarray, n_names: int) -> dict[int, np.ndarray]:
     """Row indices per code, each in the original row order, for the codes present.
-    One stable (radix) sort instead of a pass per code."""
+    One stable sort instead of a pass per code: a compiled counting sort for big inputs
+    (the same order, see ``prepkernel.py``), else numpy's stable (radix) argsort."""
+    if len(codes) >= COMPILED_ROWS:
+        from .prepkernel import counting_order
+
+        counts = np.zeros(max(n_names, 1), dtype=np.int64)
+        order = np.empty(len(codes), dtype=np.int64)
+        if counting_order(np.ascontiguousarray(codes, dtype=np.int64), counts, order):
+            return _groups(order, counts[:n_names], n_names)
+    return group_rows_numpy(codes, n_names)
+
+
+def group_rows_numpy(codes: np.ndarray, n_names: int) -> dict[int, np.ndarray]:
+    """:func:`group_rows` by numpy's stable argsort (the form the compiled pass replaces)."""
     order = np.argsort(codes.astype(np.int16 if n_names < 2**15 else np.int64), kind="stable")
     # (numpy sorts small integers stably by radix: linear time)
     counts = np.bincount(codes, minlength=n_names)
+    return _groups(order, counts, n_names)
+
+
+def _groups(order: np.ndarray, counts: np.ndarray, n_names: int) -> dict[int, np.ndarray]:
     bounds = np.concatenate(([0], np.cumsum(counts)))
     return {c: order[bounds[c] : bounds[c + 1]] for c in range(n_names) if counts[c]}
 
@@ -268,9 +292,18 @@ def prepare(
     for e in names:
         if e not in specs:
             raise ConfigError(f"the log has no effector {e!r} (it has: {', '.join(specs)})")
-    arrays = VoteArrays.from_frame(votes, "", cfg.behavior_names())
-    eff_names, eff_codes = names_and_codes(votes["effector"], specs)
-    out_names, out_codes = names_and_codes(log.outputs["effector"], specs)
+    if votes.height >= COMPILED_ROWS and (os.cpu_count() or 1) > 1:
+        # the effector names' codes on a second thread while this one codes the behaviors'
+        # (polars casts without the GIL): the casts were half of preparing a big log
+        with ThreadPoolExecutor(1, thread_name_prefix="bbs-prepare") as pool:
+            eff_job = pool.submit(names_and_codes, votes["effector"], specs)
+            out_job = pool.submit(names_and_codes, log.outputs["effector"], specs)
+            arrays = VoteArrays.from_frame(votes, "", cfg.behavior_names())
+            (eff_names, eff_codes), (out_names, out_codes) = eff_job.result(), out_job.result()
+    else:
+        arrays = VoteArrays.from_frame(votes, "", cfg.behavior_names())
+        eff_names, eff_codes = names_and_codes(votes["effector"], specs)
+        out_names, out_codes = names_and_codes(log.outputs["effector"], specs)
     out_t = log.outputs["t_ns"].to_numpy()
     out_rows = group_rows(out_codes, len(out_names))
     nbeh = len(arrays.names)
