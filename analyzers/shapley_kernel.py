@@ -49,6 +49,10 @@ def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, we
     size = np.zeros(k, dtype=np.int64)
     for s in range(1, k):
         size[s] = size[s & (s - 1)] + 1
+    wsz = np.empty(k)
+    for s in range(k):
+        wsz[s] = weights[size[s]]
+    sidx = without_index(nb)
     for i in range(n):
         lo_p[0] = math.inf
         hi_p[0] = -math.inf
@@ -116,14 +120,91 @@ def shapley_weighted(live, priority, value, src, p_max, lo, hi, fixed, first, we
             dist[s] = abs(out[s] - grand)
         for j in range(nb):
             loo[j, i] = dist[k - 1 - (1 << j)]
-        for j in range(nb):
-            h = 1 << j
-            acc = 0.0
-            for base in range(0, k, 2 * h):  # the coalitions without j: bit j clear
-                for s in range(base, base + h):
-                    acc += weights[size[s]] * (dist[s] - dist[s + h])
-            phi[j, i] = acc
+        phi_grouped(dist, wsz, sidx, phi, i)
         num[0] = 0.0
         den[0] = 0.0
         tot[0] = 0.0
         cnt[0] = 0
+
+
+@njit(cache=True, nogil=True)
+def without_index(nb):
+    """``out[m, j]``: the ``m``-th coalition (in increasing order) without behavior ``j``
+    (bit ``j`` clear), ``(2^(nb-1), nb)``."""
+    half = (1 << nb) >> 1
+    out = np.empty((half, max(nb, 1)), dtype=np.int64)
+    for m in range(half):
+        for j in range(nb):
+            out[m, j] = ((m >> j) << (j + 1)) | (m & ((1 << j) - 1))
+    return out
+
+
+@njit(cache=True, nogil=True)
+def phi_plain(dist, weights, size, phi, i):
+    """``phi[j, i] = sum over S without j, in increasing order, of w(|S|) (dist[S] -
+    dist[S + j])``, one behavior after the other: the form :func:`phi_grouped` replaces
+    (kept for the tests)."""
+    k = dist.shape[0]
+    nb = phi.shape[0]
+    for j in range(nb):
+        h = 1 << j
+        acc = 0.0
+        for base in range(0, k, 2 * h):  # the coalitions without j: bit j clear
+            for s in range(base, base + h):
+                acc += weights[size[s]] * (dist[s] - dist[s + h])
+        phi[j, i] = acc
+
+
+@njit(cache=True, nogil=True, inline="always")
+def phi_grouped(dist, wsz, sidx, phi, i):
+    """:func:`phi_plain`'s sums (``wsz[S] = w(|S|)``, ``sidx`` from :func:`without_index`),
+    four behaviors at a time. Why: each behavior's sum is a chain of dependent additions
+    (their order fixed, for the bits), so one chain at a time waited on the adder's latency;
+    four independent chains in registers overlap. Each adds the same terms in the same
+    order as before."""
+    nb = phi.shape[0]
+    half = sidx.shape[0]
+    j0 = 0
+    while j0 + 4 <= nb:
+        h0 = 1 << j0
+        h1 = h0 << 1
+        h2 = h0 << 2
+        h3 = h0 << 3
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        for m in range(half):
+            s0 = sidx[m, j0]
+            s1 = sidx[m, j0 + 1]
+            s2 = sidx[m, j0 + 2]
+            s3 = sidx[m, j0 + 3]
+            a0 += wsz[s0] * (dist[s0] - dist[s0 + h0])
+            a1 += wsz[s1] * (dist[s1] - dist[s1 + h1])
+            a2 += wsz[s2] * (dist[s2] - dist[s2 + h2])
+            a3 += wsz[s3] * (dist[s3] - dist[s3 + h3])
+        phi[j0, i] = a0
+        phi[j0 + 1, i] = a1
+        phi[j0 + 2, i] = a2
+        phi[j0 + 3, i] = a3
+        j0 += 4
+    while j0 + 2 <= nb:
+        h0 = 1 << j0
+        h1 = h0 << 1
+        a0 = 0.0
+        a1 = 0.0
+        for m in range(half):
+            s0 = sidx[m, j0]
+            s1 = sidx[m, j0 + 1]
+            a0 += wsz[s0] * (dist[s0] - dist[s0 + h0])
+            a1 += wsz[s1] * (dist[s1] - dist[s1 + h1])
+        phi[j0, i] = a0
+        phi[j0 + 1, i] = a1
+        j0 += 2
+    if j0 < nb:
+        h0 = 1 << j0
+        a0 = 0.0
+        for m in range(half):
+            s0 = sidx[m, j0]
+            a0 += wsz[s0] * (dist[s0] - dist[s0 + h0])
+        phi[j0, i] = a0

@@ -226,3 +226,24 @@ def test_group_rows_compiled_is_the_stable_argsort(n_names: int, seed: int, extr
     wide = group_rows(codes, max(1, n_names - 1))  # the last code is out of range
     assert {c: r.tolist() for c, r in wide.items()} == {
         c: r.tolist() for c, r in group_rows_numpy(codes, max(1, n_names - 1)).items()}
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 10), st.integers(0, 2**32 - 1))
+def test_phi_grouped_is_the_plain_sums(nb: int, seed: int) -> None:
+    """The Shapley kernel's sums four behaviors at a time (``phi_grouped``) against the form
+    they replace, one behavior after the other (``phi_plain``), bit for bit."""
+    import math
+
+    from analyzers.shapley_kernel import phi_grouped, phi_plain, without_index
+
+    rng = np.random.default_rng(seed)
+    k = 1 << nb
+    dist = rng.choice([0.0, 1.0, 0.5, 1e16, 1e-9, 3.0], size=k) * rng.random(k)
+    weights = np.array([math.factorial(s) * math.factorial(nb - s - 1) / math.factorial(nb)
+                        for s in range(nb)] + [0.0])  # fmt: skip
+    size = np.array([bin(s).count("1") for s in range(k)], dtype=np.int64)
+    want, got = np.zeros((nb, 3)), np.zeros((nb, 3))
+    phi_plain(dist, weights, size, want, 1)
+    phi_grouped(dist, weights[size], without_index(nb), got, 1)
+    assert bits(got) == bits(want)
