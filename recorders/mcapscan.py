@@ -863,16 +863,47 @@ def _fill(
     return res
 
 
+_ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+
+
+def _zstd_frame_end(raw: memoryview) -> int:
+    """Where the zstd frame at the start of ``raw`` ends, by its header and its blocks'
+    headers (RFC 8878: a 3-byte header per block, its last-block bit, then the checksum's 4
+    bytes when the header announces one); -1 when it is no zstd frame (a skippable one
+    included) or does not end within ``raw``. Why by hand: python-zstandard's stream reader
+    gives no sign of a frame that stops short (no last block, its checksum missing) once
+    the declared bytes are out, and it exposes no ``ZSTD_findFrameCompressedSize``."""
+    import zstandard
+
+    if bytes(raw[:4]) != _ZSTD_MAGIC:
+        return -1
+    p = zstandard.frame_header_size(raw)
+    checksum = 4 if raw[4] & 0x04 else 0
+    n = len(raw)
+    while p + 3 <= n:
+        head = raw[p] | (raw[p + 1] << 8) | (raw[p + 2] << 16)
+        kind, size = (head >> 1) & 3, head >> 3
+        if kind == 3:  # reserved
+            return -1
+        p += 3 + (1 if kind == 1 else size)  # an RLE block holds one byte
+        if head & 1:  # the last block
+            p += checksum
+            return p if p <= n else -1
+    return -1
+
+
 def _decompress_into(dctx: Any, raw: memoryview, slot: memoryview) -> int:
     """Decompress the zstd frame ``raw`` straight into ``slot``: its length when the frame
-    declares and holds exactly ``len(slot)`` bytes, else -1 (the caller then leaves the
-    batch to :func:`_records`, which names any damage). Why not ``dctx.decompress``: it
-    returns a new bytes object, which was then copied into the batch buffer (0.04 s of a
-    1.2M-message load(), cold memory both ways), and the compressed bytes were copied out of
-    the mapped file first. It accepts no more than :func:`_records` does: a first frame of
-    exactly the declared size that ends cleanly (anything after it, another frame or other
-    bytes, is left to ``_records``); a frame that does not say its size is decompressed as
-    there, then copied."""
+    declares and holds exactly ``len(slot)`` bytes and ends cleanly, else -1 (the caller
+    then leaves the batch to :func:`_records`, which names any damage). Why not
+    ``dctx.decompress``: it returns a new bytes object, which was then copied into the
+    batch buffer (0.04 s of a 1.2M-message load(), cold memory both ways), and the
+    compressed bytes were copied out of the mapped file first. It accepts no more than
+    :func:`_records` does: a first frame of exactly the declared size whose blocks and
+    checksum are all there (:func:`_zstd_frame_end`) and which zstd decodes to its end
+    (the checksum checked); anything after it, another frame or other bytes, is left to
+    ``_records``; a frame that does not say its size is decompressed as there, then
+    copied."""
     import zstandard
 
     size = len(slot)
@@ -884,9 +915,10 @@ def _decompress_into(dctx: Any, raw: memoryview, slot: memoryview) -> int:
                 return -1
             slot[:] = buf
             return size
-        if declared != size:
+        end = _zstd_frame_end(raw)
+        if declared != size or end < 0:
             return -1
-        with dctx.stream_reader(raw, read_size=len(raw) + 1, read_across_frames=False) as r:
+        with dctx.stream_reader(raw[:end], read_size=end + 1, read_across_frames=False) as r:
             n = 0
             while n < size:
                 k = r.readinto(slot[n:])

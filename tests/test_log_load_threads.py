@@ -298,7 +298,7 @@ def test_logs_decoded_in_two_halves_read_the_same(
 def test_decompressing_into_the_batch_accepts_no_more_than_the_plain_loop() -> None:
     """A chunk's zstd bytes decompressed straight into the batch buffer: accepted only when
     the plain loop (``ZstdDecompressor.decompress``) gives the same bytes; anything else
-    (two frames, trailing bytes, a size other than declared) is left to the plain loop."""
+    (two frames, a size other than declared, a cut frame) is left to the plain loop."""
     import zstandard
 
     z = zstandard.ZstdCompressor()
@@ -323,7 +323,55 @@ def test_decompressing_into_the_batch_accepts_no_more_than_the_plain_loop() -> N
         if n >= 0:
             accepted += 1
             assert n == size and plain is not None and bytes(slot) == plain
-    assert accepted == 2  # the whole frame, with and without its size in the header
+    # the whole frame, with and without its size in the header, and the frame followed by
+    # other bytes (which both ignore)
+    assert accepted == 3
+
+
+def test_a_zstd_frame_that_stops_short_is_left_to_the_plain_loop() -> None:
+    """Every bit of a frame flipped, every cut, a skippable frame in front: what the batch
+    buffer takes, the plain loop takes too, with the same bytes (a frame whose checksum
+    flag is set without a checksum, or whose last block is not marked, once passed:
+    zstd's stream reader gives no sign of a frame that stops short)."""
+    import struct
+
+    import zstandard
+
+    d = zstandard.ZstdDecompressor()
+
+    def plain(raw: bytes, size: int) -> bytes | None:
+        try:
+            out = d.decompress(raw, max_output_size=size)
+        except zstandard.ZstdError:
+            return None
+        return bytes(out) if len(out) == size else None
+
+    def straight(raw: bytes, size: int) -> bytes | None:
+        slot = bytearray(size + 8)
+        with memoryview(slot) as whole, whole[:size] as view:
+            n = mcapscan._decompress_into(d, memoryview(raw), view)
+        assert slot[size:] == bytes(8)  # nothing written past the slot
+        return bytes(slot[:size]) if n == size else None
+
+    data = b"hello world, hello world, hello!" * 3 + bytes(range(200))
+    cases: list[tuple[bytes, int]] = []
+    for checksum in (True, False):
+        full = zstandard.ZstdCompressor(write_checksum=checksum).compress(data)
+        for i in range(len(full)):
+            for b in range(8):
+                raw = bytearray(full)
+                raw[i] ^= 1 << b
+                cases.append((bytes(raw), len(data)))
+        cases += [(full[:k], len(data)) for k in range(len(full))]
+        cases.append((b"\x50\x2a\x4d\x18" + struct.pack("<I", len(data)) + data + full,
+                      len(data)))  # fmt: skip
+    taken = 0
+    for raw, size in cases:
+        got = straight(raw, size)
+        if got is not None:
+            taken += 1
+            assert got == plain(raw, size)
+    assert taken  # the untouched bits of the frame (some are free) still take the fast path
 
 
 def test_name_columns_built_batch_by_batch_are_the_ones_built_at_the_end(
