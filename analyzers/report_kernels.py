@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from bbs_replay.jitcache import ensure_cache_dir
+from bbs_replay.policies.kernels import enqueue
 
 ensure_cache_dir(__file__)  # before the kernels: see bbs_replay/jitcache.py
 
@@ -132,12 +133,7 @@ def equation1_every_totals(  # type: ignore[no-untyped-def]
         while k < nv and arrival[sel[k]] <= t:
             r = sel[k]
             j = behavior[r]
-            if qn[j] == queue.shape[1]:
-                grown = np.empty((nb, 2 * queue.shape[1] + 16), dtype=np.int64)
-                grown[:, : queue.shape[1]] = queue
-                queue = grown
-            queue[j, qn[j]] = r
-            qn[j] += 1
+            queue = enqueue(queue, qn, j, r)
             k += 1
         tot = 0
         npos = 0

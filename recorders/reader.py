@@ -22,7 +22,7 @@ import struct
 import sys
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, overload
@@ -754,7 +754,7 @@ class _Table:
         for name, nm in names.items():
             lookup = pl.Series(name, nm.values, dtype=schema[name])
             self.parts.setdefault(name, []).append(
-                _names_pool().submit(_gather, lookup, self.col(name, rows))
+                wirekernel.side_thread("bbs-names").submit(_gather, lookup, self.col(name, rows))
             )
         self.ahead = self.n
 
@@ -870,17 +870,6 @@ class _Names:
             c = self._codes[name] = len(self.values)
             self.values.append(name)
         return c
-
-
-_NAMES_POOL: list[ThreadPoolExecutor] = []
-_NAMES_LOCK = threading.Lock()
-
-
-def _names_pool() -> ThreadPoolExecutor:
-    with _NAMES_LOCK:
-        if not _NAMES_POOL:
-            _NAMES_POOL.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="bbs-names"))
-        return _NAMES_POOL[0]
 
 
 def _gather(lookup: pl.Series, codes: np.ndarray) -> pl.Series:

@@ -352,7 +352,7 @@ def decode_rows(buf, n_data, off, cid, chan_k, spec, slot_of, tgt, orow, cand, c
 # layouts remembered are only a shortcut, each call learns its own), so the halves of a
 # batch are decoded at once into disjoint rows of the same blocks and give the same bytes.
 _SPLIT_ROWS = 16_384  # fewer rows: one call (the hand-off would cost more than it saves)
-_SIDE: list[ThreadPoolExecutor] = []
+_SIDE: dict[str, ThreadPoolExecutor] = {}
 _SIDE_LOCK = threading.Lock()
 
 
@@ -363,11 +363,13 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _side() -> ThreadPoolExecutor:
+def side_thread(name: str = "bbs-decode") -> ThreadPoolExecutor:
+    """The reader's thread of its own named ``name`` (made at its first use, then kept):
+    the decode's second halves, the name columns' gathers."""
     with _SIDE_LOCK:
-        if not _SIDE:
-            _SIDE.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="bbs-decode"))
-        return _SIDE[0]
+        if name not in _SIDE:
+            _SIDE[name] = ThreadPoolExecutor(max_workers=1, thread_name_prefix=name)
+        return _SIDE[name]
 
 
 def decode_batch(buf: np.ndarray, n_data: int, off: np.ndarray, cid: np.ndarray,
@@ -384,7 +386,7 @@ def decode_batch(buf: np.ndarray, n_data: int, off: np.ndarray, cid: np.ndarray,
     h = m // 2
     args = (buf, n_data, off[h:], cid[h:], *tables, out, at + h, sidx, h, log_t[h:],
             pub_t[h:], bad[h:])  # fmt: skip
-    second = _side().submit(kernel, *args)
+    second = side_thread().submit(kernel, *args)
     first = int(kernel(buf, n_data, off[:h], cid[:h], *tables, out, at, sidx, 0, log_t[:h],
                        pub_t[:h], bad[:h]))  # fmt: skip
     rest = int(second.result())

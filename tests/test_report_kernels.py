@@ -71,6 +71,16 @@ def test_leaders_of_no_behavior() -> None:
     assert leaders(np.zeros((0, 3))).tolist() == [-1, -1, -1]
 
 
+def _window(log: RunLog, frac: tuple[float, float] | None) -> Window:
+    """The log's window, or the part of it between the fractions ``frac`` of its span."""
+    whole = log_window(log)
+    if frac is None:
+        return whole
+    span = whole.end_ns - whole.start_ns
+    return Window(whole.start_ns + int(frac[0] * span),
+                  whole.start_ns + max(1, int(frac[1] * span)))  # fmt: skip
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
 @given(agents(), st.sampled_from(["consume_once", "weighted_accumulate"]),
        st.sampled_from([None, (0.2, 0.7), (0.5, 1.0), (0.0, 0.01)]))  # fmt: skip
@@ -79,12 +89,7 @@ def test_every_totals_are_the_tables_sums(
 ) -> None:
     log = run_log(*a)
     prep = prepare(log)
-    whole = log_window(log)
-    window = whole
-    if frac is not None:
-        span = whole.end_ns - whole.start_ns
-        window = Window(whole.start_ns + int(frac[0] * span),
-                        whole.start_ns + max(1, int(frac[1] * span)))  # fmt: skip
+    window = _window(log, frac)
     for eff in prep.specs:
         tw = tick_weights(prep, eff, policy, outputs=False)
         sel = window.mask(tw.ticks)
@@ -141,12 +146,7 @@ def test_tick_totals_are_the_numpy_means(
 ) -> None:
     log = run_log(*a)
     prep = prepare(log)
-    whole = log_window(log)
-    window = whole
-    if frac is not None:
-        span = whole.end_ns - whole.start_ns
-        window = Window(whole.start_ns + int(frac[0] * span),
-                        whole.start_ns + max(1, int(frac[1] * span)))  # fmt: skip
+    window = _window(log, frac)
     for eff in prep.specs:
         tw = tick_weights(prep, eff, policy)
         sel = window.mask(tw.ticks)

@@ -34,6 +34,20 @@ EXACT = 2.0**52  # beyond this an int's float is no longer exact: defer to Pytho
 # --------------------------------------------------------------------------- live sets
 
 
+@njit(cache=True, inline="always")
+def enqueue(queue, qn, j, r):
+    """Row ``r`` appended to behavior ``j``'s queue of arrived votes (``queue[j, :qn[j]]``):
+    the queue, a new array twice as wide when it was full. One definition for every kernel
+    that walks the arrivals (here and ``analyzers/report_kernels.py``)."""
+    if qn[j] == queue.shape[1]:
+        grown = np.empty((queue.shape[0], 2 * queue.shape[1] + 16), dtype=np.int64)
+        grown[:, : queue.shape[1]] = queue
+        queue = grown
+    queue[j, qn[j]] = r
+    qn[j] += 1
+    return queue
+
+
 @njit(cache=True, nogil=True)
 def live_supersede(ticks, sel, arrival, lifetime, behavior, k, slots, consume):
     """One slot per behavior: the newest arrived vote (``slots[j]``, a row or -1); live at
@@ -92,12 +106,7 @@ def live_every(ticks, sel, arrival, lifetime, behavior, k, queue, qn, consume, c
         while k < nv and arrival[sel[k]] <= t:
             r = sel[k]
             j = behavior[r]
-            if qn[j] == queue.shape[1]:
-                grown = np.empty((nb, 2 * queue.shape[1] + 16), dtype=np.int64)
-                grown[:, : queue.shape[1]] = queue
-                queue = grown
-            queue[j, qn[j]] = r
-            qn[j] += 1
+            queue = enqueue(queue, qn, j, r)
             held += 1
             k += 1
         start[i] = e
@@ -346,12 +355,7 @@ def weighted_every(ticks, sel, arrival, lifetime, behavior, value, priority, inc
         while k < nv and arrival[sel[k]] <= t:
             r = sel[k]
             j = behavior[r]
-            if qn[j] == queue.shape[1]:
-                grown = np.empty((nb, 2 * queue.shape[1] + 16), dtype=np.int64)
-                grown[:, : queue.shape[1]] = queue
-                queue = grown
-            queue[j, qn[j]] = r
-            qn[j] += 1
+            queue = enqueue(queue, qn, j, r)
             first_exp[j] = min(first_exp[j], arrival[r] + lifetime[r])
             ok &= priority[r] >= 0.0
             dirty[j] = True
