@@ -852,10 +852,13 @@ def _fill(
             with data[c.records_offset : c.records_offset + c.records_length] as raw, dest[
                 at : at + size
             ] as slot:  # fmt: skip
-                n = _decompress_into(dctx, raw, slot) if c.compression == "zstd" else -1
-                if c.compression != "zstd" and len(raw) == size:
+                if c.compression == "zstd":
+                    n = _decompress_into(dctx, raw, slot)
+                elif len(raw) == size:
                     slot[:] = raw
                     n = size
+                else:
+                    n = -1
                 if n != size:
                     res.append((-1, 0))
                     continue
@@ -973,13 +976,19 @@ def _start(s: Scan, group: list[ChunkRef], pool: list[np.ndarray] | None = None,
     runs = [slots[i : i + step] for i in range(0, len(slots), step)]
     parts = [_pool().submit(_fill, s, r, out, want_crc) for r in runs]
     index = None
-    if s.verified and all(c.message_index is not None for c in group):
+    if _vouched(s, group):
         # on a worker, after the decompression: it needs only the file. On the calling
         # thread it was 0.04 s of the benchmark log's load() while the workers, one batch
         # ahead, waited; the caller takes it back when no worker has begun it (the first
         # batch, which the caller would otherwise wait for idle)
         index = _pool().submit(_index_pass, s, slots, channels, base)
     return _Pending(group, slots, out, want_crc, parts, index, channels)
+
+
+def _vouched(s: Scan, group: list[ChunkRef]) -> bool:
+    """Whether the data section's CRC vouches for the message indexes of ``group``'s chunks
+    (then one compiled pass reads them: :func:`_index_pass`)."""
+    return s.verified and all(c.message_index is not None for c in group)
 
 
 def _batch_parallel(
@@ -992,19 +1001,18 @@ def _batch_parallel(
     if pending is None:
         return None
     slots, out, want_crc = pending.slots, pending.out, pending.want_crc
+    trusted = _vouched(s, group)
     read = None
-    if pending.index is not None:
-        if pending.index.cancel():  # not begun: here, while the workers decompress
-            read = _index_pass(s, slots, channels, out.size - _PAD)
-        else:
-            read = pending.index.result()
+    if pending.index is not None and not pending.index.cancel():
+        read = pending.index.result()
+    elif trusted:  # not begun (or not started): here, while the workers decompress
+        read = _index_pass(s, slots, channels, out.size - _PAD)
     got = [r for part in pending.parts for r in part.result()]
     for (c, _at), (n, crc) in zip(slots, got, strict=True):
         if n < 0 or (want_crc and not c.checked and c.crc and crc != c.crc):
             return None  # the plain loop names the damage
-    if s.verified and all(c.message_index is not None for c in group):
-        if read is None:
-            read = _index_pass(s, slots, channels, out.size - _PAD)
+    if trusted:
+        assert read is not None
         return _trusted_batch(s, slots, out, read)
     offs: dict[int, list[np.ndarray]] = {}
     times: dict[int, list[np.ndarray]] = {}

@@ -207,6 +207,9 @@ class _Loader:
             "effector": effectors, "behavior": behaviors_, "out_effector": effectors,
             "winner": behaviors_, "mode": modes,
         }  # fmt: skip
+        # each table's name columns and the names they are coded into
+        self.vote_names = {"effector": effectors, "behavior": behaviors_}
+        self.output_names = {"effector": effectors, "winner": behaviors_, "mode": modes}
         self.problems: list[Problem] = []
         self.used: dict[str, set[int]] = {"vote_effector": set(), "vote_behavior": set(),
                                           "output_effector": set()}  # name codes, for checks
@@ -307,17 +310,11 @@ class _Loader:
             return False
         if self.s.truncated:
             self.messages += sum(len(o) for o in batch.offsets.values())
-        nm = self.names
         v0, o0 = self.vote_table.n, self.output_table.n
         self._votes(batch)
-        self.vote_table.names_ahead(
-            {"effector": nm["effector"], "behavior": nm["behavior"]}, VOTE_SCHEMA, v0
-        )
+        self.vote_table.names_ahead(self.vote_names, VOTE_SCHEMA, v0)
         self._outputs(batch)
-        self.output_table.names_ahead(
-            {"effector": nm["out_effector"], "winner": nm["winner"], "mode": nm["mode"]},
-            OUTPUT_SCHEMA, o0,
-        )  # fmt: skip
+        self.output_table.names_ahead(self.output_names, OUTPUT_SCHEMA, o0)
         for cid in self.other_ch:
             offs = batch.offsets.get(cid)
             if offs is None:
@@ -614,17 +611,10 @@ class _Loader:
     # -- frames
     def _result(self) -> RunLog:
         s = self.s
-        nm = self.names
-        votes = _frame(
-            self.vote_table, VOTE_SCHEMA, {"effector": nm["effector"], "behavior": nm["behavior"]}
-        )
+        votes = _frame(self.vote_table, VOTE_SCHEMA, self.vote_names)
         if not _sorted2(votes, "arrival_ns", "seq"):
             votes = votes.sort(["arrival_ns", "seq"], maintain_order=True)
-        outputs = _frame(
-            self.output_table,
-            OUTPUT_SCHEMA,
-            {"effector": nm["out_effector"], "winner": nm["winner"], "mode": nm["mode"]},
-        )
+        outputs = _frame(self.output_table, OUTPUT_SCHEMA, self.output_names)
         if not _sorted2(outputs, "t_ns"):
             outputs = outputs.sort("t_ns", maintain_order=True)
         events_rows: dict[str, list[Any]] = {k: [] for k in EVENT_SCHEMA}

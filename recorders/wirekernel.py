@@ -581,7 +581,6 @@ def warm_up() -> None:
     if _warm:
         return
     import contextlib
-    import threading
 
     def run() -> None:
         # a failure here (a broken cache, say) is left to the first real call, which then
