@@ -28,7 +28,7 @@ while it runs.
 
 from __future__ import annotations
 
-import os
+import functools
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -37,6 +37,8 @@ import numpy as np
 from numba import njit
 
 from bbs_replay.jitcache import ensure_cache_dir
+
+from .cores import usable_cores
 
 ensure_cache_dir(__file__)  # before the kernels: see bbs_replay/jitcache.py
 
@@ -356,11 +358,9 @@ _SIDE: dict[str, ThreadPoolExecutor] = {}
 _SIDE_LOCK = threading.Lock()
 
 
+@functools.cache
 def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+    return usable_cores()  # (once per process: it reads the cgroup's files)
 
 
 def side_thread(name: str = "bbs-decode") -> ThreadPoolExecutor:

@@ -26,7 +26,7 @@ from bbs_replay.cli import main
 from bbs_replay.errors import ConfigError, WriteError
 from bbs_replay.records import Reading
 from bbs_replay.sim import build, load_scenario, simulate
-from recorders import process
+from recorders import cores, process
 from recorders.info import summarize_run
 from recorders.process import ProcessRecorder
 from recorders.reader import load
@@ -525,23 +525,23 @@ def test_a_cgroup_cpu_quota_limits_the_usable_cores(
 ) -> None:
     v2 = cgroup_tree(tmp_path / "v2", "0::/a/b\n", {
         "a/cpu.max": "100000 100000\n", "a/b/cpu.max": "max 100000\n"})  # fmt: skip
-    assert process.cgroup_cpu_quota(tmp_path / "v2", v2) == 1.0  # the parent's limit
+    assert cores.cgroup_cpu_quota(tmp_path / "v2", v2) == 1.0  # the parent's limit
     v2b = cgroup_tree(tmp_path / "v2b", "0::/\n", {"cpu.max": "150000 100000\n"})
-    assert process.cgroup_cpu_quota(tmp_path / "v2b", v2b) == 1.5
+    assert cores.cgroup_cpu_quota(tmp_path / "v2b", v2b) == 1.5
     v1 = cgroup_tree(tmp_path / "v1", "4:memory:/x\n3:cpu,cpuacct:/x\n", {
         "cpu,cpuacct/x/cpu.cfs_quota_us": "200000\n",
         "cpu,cpuacct/x/cpu.cfs_period_us": "100000\n",
         "cpu,cpuacct/cpu.cfs_quota_us": "-1\n"})  # fmt: skip
-    assert process.cgroup_cpu_quota(tmp_path / "v1", v1) == 2.0
+    assert cores.cgroup_cpu_quota(tmp_path / "v1", v1) == 2.0
     none = cgroup_tree(tmp_path / "none", "0::/\n", {"cpu.max": "max 100000\n"})
-    assert process.cgroup_cpu_quota(tmp_path / "none", none) is None
-    assert process.cgroup_cpu_quota(tmp_path, tmp_path / "missing") is None
+    assert cores.cgroup_cpu_quota(tmp_path / "none", none) is None
+    assert cores.cgroup_cpu_quota(tmp_path, tmp_path / "missing") is None
 
     monkeypatch.setattr(os, "sched_getaffinity", lambda _pid: {0, 1}, raising=False)
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
-    monkeypatch.setattr(process, "cgroup_cpu_quota", lambda: 1.5)  # docker --cpus=1.5
+    monkeypatch.setattr(cores, "cgroup_cpu_quota", lambda: 1.5)  # docker --cpus=1.5
     assert process.usable_cores() == 1 and not process.a_core_is_free()
-    monkeypatch.setattr(process, "cgroup_cpu_quota", lambda: None)
+    monkeypatch.setattr(cores, "cgroup_cpu_quota", lambda: None)
     assert process.usable_cores() == 2 and process.a_core_is_free()
     monkeypatch.setattr(os, "getloadavg", lambda: (1.4, 0.0, 0.0))  # less than a core idle
     assert not process.a_core_is_free()
